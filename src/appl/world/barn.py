@@ -1,0 +1,163 @@
+"""BARN dataset loader (Perille et al., "Benchmarking Metric Ground Navigation", SSRR 2020).
+
+A BARN folder holds `grid_files/grid_N.npy` (30x30 occupancy), `path_files/path_N.npy` (A* path of (row, col) cells)
+and `metrics_files/metrics_N.npy` (5 difficulty metrics). The data is never shipped with appl: the folder is found
+with `find_barn_root`. Geometry follows the dataset README: cell (r, c) is a cylinder of radius 0.075 m at
+x = -4.425 + 0.15 r, y = 5.175 + 0.15 c, and an enclosure of cylinders closes the start area behind the grid.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appl.world.world import Pose2D, World, WorldError
+
+CELL = 0.15
+CYLINDER_RADIUS = 0.075
+X0 = -4.425
+Y0 = 5.175
+GRID_SHAPE = (30, 30)
+N_WORLDS = 300
+OT_SPEED = 2.0  # m/s, the BARN Challenge's optimal-time speed
+START_GOAL_MODES = ("challenge", "applr")
+
+BARN_TEST_IDS: tuple[int, ...] = (
+    0, 8, 17, 19, 27, 32, 41, 47, 48, 57, 64, 69, 76, 78, 88, 93, 100, 104, 112, 118, 123, 129, 133, 138, 144,
+    150, 159, 163, 168, 175, 184, 189, 193, 201, 208, 214, 218, 226, 229, 237, 240, 246, 256, 258, 265, 270, 277,
+    284, 290, 294,
+)
+_TEST_SET = frozenset(BARN_TEST_IDS)
+BARN_TRAIN_IDS: tuple[int, ...] = tuple(i for i in range(N_WORLDS) if i not in _TEST_SET)
+
+_FIX = "pass --barn DIR or set APPL_BARN_DIR to a folder in the BARN format (grid_files/, path_files/ ...)"
+
+
+def _exact_range(start: float, stop: float, step: float) -> np.ndarray:
+    """Inclusive range built from integer counts, so 0.15-steps do not drift."""
+    n = round((stop - start) / step)
+    return np.round(start + step * np.arange(n + 1), 6)
+
+
+def cell_centres(cells: np.ndarray) -> np.ndarray:
+    """(n, 2) int (row, col) cells -> (n, 2) float world (x, y) of their centres."""
+    cells = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([X0 + CELL * cells[:, 0], Y0 + CELL * cells[:, 1]])
+
+
+def enclosure_circles() -> np.ndarray:
+    """The cylinders that close the start area behind the grid: a back wall and two side walls."""
+    back_x = _exact_range(-4.425, -0.075, CELL)
+    side_y = _exact_range(0.225, 5.025, CELL)
+    back = np.column_stack([back_x, np.full_like(back_x, 0.075)])
+    left = np.column_stack([np.full_like(side_y, -4.425), side_y])
+    right = np.column_stack([np.full_like(side_y, -0.075), side_y])
+    xy = np.vstack([back, left, right])
+    return np.column_stack([xy, np.full(len(xy), CYLINDER_RADIUS)])
+
+
+def grid_circles(grid: np.ndarray) -> np.ndarray:
+    """Cylinders of the occupied cells, skipping interior cells whose 8 in-grid neighbours are all occupied."""
+    occ = np.asarray(grid) != 0
+    buried = np.zeros_like(occ)
+    # Only cells with all 8 neighbours inside the grid can be buried; Gazebo keeps border cylinders.
+    inner = np.ones((occ.shape[0] - 2, occ.shape[1] - 2), dtype=bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            inner &= occ[1 + dr:occ.shape[0] - 1 + dr, 1 + dc:occ.shape[1] - 1 + dc]
+    buried[1:-1, 1:-1] = inner
+    cells = np.argwhere(occ & ~buried)
+    xy = np.round(cell_centres(cells), 6)
+    return np.column_stack([xy, np.full(len(xy), CYLINDER_RADIUS)])
+
+
+def world_from_grid(grid: np.ndarray, path: np.ndarray, name: str, start_goal: str = "challenge",
+                    meta: dict[str, Any] | None = None) -> World:
+    """Build a BARN-style World from a 30x30 grid and its (row, col) path; shared by the loader and the generator."""
+    if start_goal not in START_GOAL_MODES:
+        raise WorldError(f"unknown start_goal {start_goal!r}; use one of {', '.join(START_GOAL_MODES)}")
+    circles = np.vstack([enclosure_circles(), grid_circles(grid)])
+    path_xy = np.round(cell_centres(path), 6)
+    if start_goal == "challenge":
+        start = Pose2D(-2.25, 3.0, math.pi / 2)
+        goal = (-2.25, 13.0)
+    else:
+        if len(path_xy) == 0:
+            raise WorldError(f"world {name!r}: the APPLR start/goal needs a non-empty path")
+        start = Pose2D(float(path_xy[0, 0]), float(path_xy[0, 1]) - 1.0, math.pi / 2)
+        goal = (float(path_xy[-1, 0]), float(path_xy[-1, 1]) + 5.0)
+    reference = np.vstack([[start.x, start.y], path_xy, [goal[0], goal[1]]])
+    full_meta = dict(meta or {})
+    full_meta["start_goal"] = start_goal
+    return World(name, circles, np.zeros((0, 4)), start, goal, reference_path=reference, meta=full_meta)
+
+
+def find_barn_root(root: str | Path | None = None) -> Path:
+    """The BARN folder: `root`, else $APPL_BARN_DIR, else ../shared/barn beside the repository or the cwd."""
+    if root is not None:
+        candidates = [Path(root)]
+    elif os.environ.get("APPL_BARN_DIR"):
+        candidates = [Path(os.environ["APPL_BARN_DIR"])]
+    else:
+        candidates = [Path(__file__).resolve().parents[3] / ".." / "shared" / "barn", Path.cwd() / ".." / "shared" / "barn"]
+    for cand in candidates:
+        if (cand / "grid_files").is_dir():
+            return cand.resolve()
+    tried = ", ".join(str(c) for c in candidates)
+    raise WorldError(f"no BARN dataset found (tried {tried}: missing or without grid_files/); {_FIX}")
+
+
+def _load_array(file: Path, shape: tuple[int | None, ...], kind: str) -> np.ndarray:
+    if not file.is_file():
+        raise WorldError(f"BARN file {file} is missing; {_FIX}")
+    try:
+        arr = np.load(file, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise WorldError(f"BARN file {file} is not a readable .npy file ({exc})") from exc
+    ok_shape = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+    ok_kind = arr.dtype.kind in kind
+    if not (ok_shape and ok_kind):
+        want = "x".join("n" if s is None else str(s) for s in shape)
+        raise WorldError(f"BARN file {file} has shape {arr.shape} and dtype {arr.dtype}; expected shape {want} "
+                         f"and an {'integer' if 'i' in kind else 'float'} dtype")
+    return arr
+
+
+def load_barn_world(index: int, root: str | Path | None = None, start_goal: str = "challenge") -> World:
+    """BARN world `index` (0..299) with the BARN Challenge ("challenge") or APPLR ("applr") start and goal."""
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= int(index) < N_WORLDS:
+        raise WorldError(f"BARN world index must be an integer in 0..{N_WORLDS - 1} (got {index!r})")
+    index = int(index)
+    base = find_barn_root(root)
+    grid_file = base / "grid_files" / f"grid_{index}.npy"
+    path_file = base / "path_files" / f"path_{index}.npy"
+    grid = _load_array(grid_file, GRID_SHAPE, "iub")
+    if not np.isin(grid, (0, 1)).all():
+        raise WorldError(f"BARN file {grid_file} must contain only 0 and 1")
+    path = _load_array(path_file, (None, 2), "iu")
+    if len(path) == 0 or path.min() < 0 or path.max() >= GRID_SHAPE[0]:
+        raise WorldError(f"BARN file {path_file} must hold (row, col) cells inside the 30x30 grid")
+    meta: dict[str, Any] = {"source": "barn", "index": index, "split": "test" if index in _TEST_SET else "train"}
+    metrics_file = base / "metrics_files" / f"metrics_{index}.npy"
+    if metrics_file.exists():
+        meta["metrics"] = [float(v) for v in _load_array(metrics_file, (5,), "f")]
+    return world_from_grid(grid, path, f"barn:{index}", start_goal, meta)
+
+
+def path_length(points: np.ndarray) -> float:
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
+
+
+def barn_optimal_time(world: World) -> float:
+    """BARN Challenge optimal time OT: reference path length / 2 m/s (straight start-goal line if no path)."""
+    if world.reference_path is not None and len(world.reference_path) > 1:
+        length = path_length(world.reference_path)
+    else:
+        length = math.hypot(world.goal[0] - world.start.x, world.goal[1] - world.start.y)
+    return length / OT_SPEED
+

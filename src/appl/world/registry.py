@@ -1,0 +1,182 @@
+"""Turn a world spec string into worlds.
+
+Accepted specs:
+    barn:12               one BARN world (index 0..299)
+    barn:train            the 250 APPLR training worlds; barn:test the 50 test worlds; barn:all all 300
+    barn:0-9              an inclusive range; barn:1,5,7 or barn:1,10-12 a list of indices and ranges
+    barn:test@applr       any barn spec + @applr uses the APPLR start/goal (@challenge, the default: BARN Challenge)
+    gen:10                10 generated BARN-like worlds with seeds 0..9
+    gen:seed=5            one generated world with seed 5
+    gen:10,fill=0.25,passes=2,seed0=100
+                          comma-separated: an optional count (default 1), then key=value options
+                          seed0 (first seed, default 0), seed (one world; no count), fill (0.2), passes (3);
+                          @applr works here too
+    course:appld          a named course (appld, appli-train, appli-unseen, all); course:appld,seed=3
+    course:open+corridor+curve:left
+                          a custom course from region kinds joined by '+'
+    path/to/world.yaml    an appl world file (.yaml, .yml or .json)
+    path/to/map.yaml      a ROS map_server map (a YAML with an `image:` key; needs appl_start/appl_goal keys)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from appl.world.barn import BARN_TEST_IDS, BARN_TRAIN_IDS, N_WORLDS, find_barn_root, load_barn_world
+from appl.world.courses import COURSES, load_course, make_course
+from appl.world.fileformat import SUFFIXES, load_world_file
+from appl.world.generator import generate_world
+from appl.world.mapfile import load_ros_map
+from appl.world.world import World, WorldError
+
+FORMS = ("barn:N", "barn:train", "barn:test", "barn:all", "barn:A-B", "barn:N,M,...", "barn:...@applr",
+         "gen:N", "gen:seed=S", "gen:N,fill=F,passes=P,seed0=S", "course:NAME", "course:KIND+KIND+...",
+         "a world file (.yaml/.yml/.json)", "a ROS map YAML (with an image: key)")
+
+
+def list_world_sources() -> str:
+    """Help text describing every accepted world spec."""
+    return (
+        "World specs:\n"
+        "  barn:12 | barn:train (250) | barn:test (50) | barn:all (300) | barn:0-9 | barn:1,5,7\n"
+        "      BARN worlds (needs --barn DIR or APPL_BARN_DIR); add @applr for the APPLR start/goal\n"
+        "  gen:10 | gen:seed=5 | gen:10,fill=0.25,passes=2,seed0=100\n"
+        "      generated BARN-like worlds (count, seed or seed0, fill in (0, 0.6), passes 0..10); @applr works too\n"
+        f"  course:NAME[,seed=S]  hand-built courses: {', '.join(COURSES)}\n"
+        "  course:open+corridor+gap+curve+uturn+field  a custom course (curve:left, uturn:right ... fix a turn)\n"
+        "  FILE.yaml | FILE.yml | FILE.json  an appl world file\n"
+        "  MAP.yaml  a ROS map_server map (image: key) with appl_start: [x, y, yaw] and appl_goal: [x, y]"
+    )
+
+
+def _unknown(spec: str, why: str = "") -> WorldError:
+    reason = f" ({why})" if why else ""
+    prefix = spec.partition(":")[0].strip().lower() + ":"
+    # A known prefix with a bad body only needs that prefix's forms.
+    forms = [f for f in FORMS if f.startswith(prefix)] or list(FORMS)
+    return WorldError(f"unknown world spec {spec!r}{reason}; accepted forms: {', '.join(forms)}")
+
+
+def _int(text: str, spec: str, what: str) -> int:
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise _unknown(spec, f"{what} must be an integer, got {text.strip()!r}") from None
+
+
+def _split_mode(body: str, spec: str) -> tuple[str, str]:
+    body, _, mode = body.partition("@")
+    mode = mode.strip().lower() or "challenge"
+    if mode not in ("challenge", "applr"):
+        raise _unknown(spec, f"start/goal mode must be @challenge or @applr, got @{mode}")
+    return body.strip(), mode
+
+
+def _barn_ids(sel: str, spec: str) -> list[int]:
+    named = {"train": BARN_TRAIN_IDS, "test": BARN_TEST_IDS, "all": tuple(range(N_WORLDS))}
+    if sel.lower() in named:
+        return list(named[sel.lower()])
+    ids: list[int] = []
+    for part in sel.split(","):
+        lo, dash, hi = part.partition("-")
+        if dash:
+            a, b = _int(lo, spec, "a range start"), _int(hi, spec, "a range end")
+            if a > b:
+                raise _unknown(spec, f"range {a}-{b} is empty")
+            ids.extend(range(a, b + 1))
+        else:
+            ids.append(_int(part, spec, "a BARN index"))
+    bad = [i for i in ids if not 0 <= i < N_WORLDS]
+    if bad:
+        raise WorldError(f"world spec {spec!r}: BARN indices must be in 0..{N_WORLDS - 1} (got {bad[0]})")
+    return ids
+
+
+def _gen(body: str, spec: str) -> list[World]:
+    body, mode = _split_mode(body, spec)
+    count, seed0, seed = None, 0, None
+    fill, passes = 0.2, 3
+    for part in (p.strip() for p in body.split(",") if p.strip()):
+        key, eq, value = part.partition("=")
+        key = key.strip().lower()
+        if not eq:
+            if count is not None:
+                raise _unknown(spec, "give the count once")
+            count = _int(key, spec, "the count")
+        elif key == "seed":
+            seed = _int(value, spec, "seed")
+        elif key == "seed0":
+            seed0 = _int(value, spec, "seed0")
+        elif key == "count":
+            count = _int(value, spec, "count")
+        elif key == "passes":
+            passes = _int(value, spec, "passes")
+        elif key == "fill":
+            try:
+                fill = float(value)
+            except ValueError:
+                raise _unknown(spec, f"fill must be a number, got {value!r}") from None
+        else:
+            raise _unknown(spec, f"unknown gen option {key!r}; options: count, seed, seed0, fill, passes")
+    if seed is not None:
+        if count not in (None, 1):
+            raise _unknown(spec, "seed= makes one world; use seed0= with a count")
+        seeds = [seed]
+    else:
+        if count is not None and count < 1:
+            raise _unknown(spec, "the count must be >= 1")
+        seeds = list(range(seed0, seed0 + (count or 1)))
+    return [generate_world(s, fill=fill, passes=passes, start_goal=mode) for s in seeds]
+
+
+def _course(body: str, spec: str) -> list[World]:
+    name, *opts = [p.strip() for p in body.split(",")]
+    seed = 0
+    for opt in opts:
+        key, eq, value = opt.partition("=")
+        if key.strip().lower() != "seed" or not eq:
+            raise _unknown(spec, f"course option {opt!r}; the only option is seed=S")
+        seed = _int(value, spec, "seed")
+    if "+" in name:
+        return [make_course(name.split("+"), seed=seed, name=f"course:{name}")]
+    if name not in COURSES:
+        raise WorldError(f"unknown course {name!r} in {spec!r}; known courses: {', '.join(COURSES)} "
+                         "(or join region kinds with '+', e.g. course:open+corridor+curve)")
+    return [load_course(name, seed=seed)]
+
+
+def _file(path: Path) -> list[World]:
+    if path.suffix.lower() in (".yaml", ".yml"):
+        try:
+            doc = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError):
+            doc = None  # load_world_file reports the read or syntax error with its line
+        if isinstance(doc, dict) and "image" in doc and "format" not in doc:
+            return [load_ros_map(path)]
+    return [load_world_file(path)]
+
+
+def resolve_worlds(spec: str, barn_root: str | Path | None = None) -> list[World]:
+    """The worlds named by `spec` (see the module docstring or list_world_sources())."""
+    spec = str(spec).strip()
+    path = Path(spec)
+    if path.suffix.lower() in SUFFIXES:
+        if not path.is_file():
+            raise WorldError(f"world file {spec!r} not found")
+        return _file(path)
+    prefix, colon, body = spec.partition(":")
+    prefix = prefix.strip().lower()
+    if not colon or not body.strip():
+        raise _unknown(spec)
+    if prefix == "barn":
+        sel, mode = _split_mode(body, spec)
+        ids = _barn_ids(sel, spec)
+        root = find_barn_root(barn_root)
+        return [load_barn_world(i, root, mode) for i in ids]
+    if prefix == "gen":
+        return _gen(body, spec)
+    if prefix == "course":
+        return _course(body, spec)
+    raise _unknown(spec)
