@@ -115,7 +115,10 @@ def run_episode(world: World, policy: ParameterPolicy | None = None, seed: int =
         t = tick * ctrl_dt
         s = robot.state
         pose = np.array([s.x, s.y, s.yaw])
+        t_l0 = time.perf_counter()
         scan = laser.scan(s.x, s.y, s.yaw)
+        nav.timing["laser"] += time.perf_counter() - t_l0
+        nav.calls["laser"] += 1
         if t + 1e-9 >= next_policy:
             obs = MetaObservation(t, scan, angles, pose, np.array([s.v, s.w]), np.array(world.goal),
                                   local_goal_angle(nav.plan, pose, world.goal, cfg.local_goal_lookahead), theta)

@@ -323,6 +323,15 @@ class Costmap2D:
         if self.rolling:
             self.update_origin(x, y)
         rt_cells = cell_distance(self.cfg.raytrace_range, self.res)
+        # the bounds this update can touch: raytrace/obstacle range (+ the footprint) around the sensor
+        reach = max(self.cfg.raytrace_range, self.cfg.obstacle_range) + 1.0
+        mx, my = int((sensor_xy[0] - self.ox) / self.res), int((sensor_xy[1] - self.oy) / self.res)
+        span = cell_distance(reach, self.res)
+        bx0, bx1 = max(0, mx - span), min(self.nx, mx + span + 1)
+        by0, by1 = max(0, my - span), min(self.ny, my + span + 1)
+        if bx0 >= bx1 or by0 >= by1:
+            return
+        before = self.obstacles[bx0:bx1, by0:by1].copy()
         _clear_and_mark(self.obstacles, self.ox, self.oy, self.res, sensor_xy[0], sensor_xy[1], hits_x, hits_y,
                         rt_cells, self.cfg.obstacle_range)
         # footprint clearing (ObstacleLayer::updateCosts with footprint_clearing_enabled)
@@ -331,15 +340,12 @@ class Costmap2D:
         fy = y + s * self.footprint[:, 0] + c * self.footprint[:, 1]
         cells = polygon_cells(fx, fy, self.ox, self.oy, self.res, self.nx, self.ny, True)
         self.obstacles[cells[:, 0], cells[:, 1]] = 0
-        # re-inflate the bounds this update could have touched
-        reach = max(self.cfg.raytrace_range, self.cfg.obstacle_range) + 1.0
+        if np.array_equal(before, self.obstacles[bx0:bx1, by0:by1]):
+            return  # nothing changed: the inflated costs are the same (exact skip)
+        # re-inflate the cells whose nearest lethal cell may have changed
         r = self.kernel_radius
-        mx, my = int((sensor_xy[0] - self.ox) / self.res), int((sensor_xy[1] - self.oy) / self.res)
-        span = cell_distance(reach, self.res) + r
-        x0, x1 = max(0, mx - span), min(self.nx, mx + span + 1)
-        y0, y1 = max(0, my - span), min(self.ny, my + span + 1)
-        if x0 < x1 and y0 < y1:
-            _inflate(self.obstacles, self.costs, self.kernel, x0, x1, y0, y1)
+        _inflate(self.obstacles, self.costs, self.kernel, max(0, bx0 - r), min(self.nx, bx1 + r), max(0, by0 - r),
+                 min(self.ny, by1 + r))
         self.version += 1
 
     def reset(self) -> None:

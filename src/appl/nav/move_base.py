@@ -20,6 +20,8 @@ Named deviations:
 from __future__ import annotations
 
 import math
+import time
+from collections import defaultdict
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -95,7 +97,7 @@ class RotateRecovery:
             left = abs(_shortest_angle(cur, self.start))
         lc = st.local
         sim = 0.0
-        near = np.ones((1, 1), dtype=np.bool_)
+        near = np.zeros((1, 1), dtype=np.int32)
         while sim < left:
             if footprint_cost(lc.costs, lc.ox, lc.oy, lc.res, st.padded, float(pose[0]), float(pose[1]), cur + sim,
                               near, 0) < 0:
@@ -189,6 +191,8 @@ class NavigationStack:
         self.active_recovery_name = ""
         self.status = "active"  # active | succeeded | aborted
         self.plan: np.ndarray | None = None
+        self._plan_key: tuple | None = None
+        self._plan_cache: np.ndarray | None = None
         self.new_plan = False
         self.last_valid_plan = 0.0
         self.last_valid_control = 0.0
@@ -203,6 +207,8 @@ class NavigationStack:
         self.n_plan_failures = 0
         self.n_control_failures = 0
         self.recovery_log: list[tuple[float, str]] = []
+        self.timing: defaultdict[str, float] = defaultdict(float)  # seconds spent per component
+        self.calls: defaultdict[str, int] = defaultdict(int)
         self.tp.flags[:] = 0
         self.tp.plan = None
 
@@ -210,16 +216,31 @@ class NavigationStack:
     def update_costmaps(self, t: float, pose: np.ndarray, sensor_xy: tuple[float, float], hits: np.ndarray) -> None:
         hx = np.ascontiguousarray(hits[:, 0])
         hy = np.ascontiguousarray(hits[:, 1])
+        t0 = time.perf_counter()
         if t + 1e-9 >= self.next_local_update:
             self.local.update(pose, sensor_xy, hx, hy)
             self.next_local_update = t + 1.0 / self.cfg.local_update_frequency
+            self.calls["local_costmap"] += 1
+        t1 = time.perf_counter()
         if t + 1e-9 >= self.next_global_update:
             self.global_.update(pose, sensor_xy, hx, hy)
             self.next_global_update = t + 1.0 / self.cfg.global_update_frequency
+            self.calls["global_costmap"] += 1
+        t2 = time.perf_counter()
+        self.timing["local_costmap"] += t1 - t0
+        self.timing["global_costmap"] += t2 - t1
 
     def _make_plan(self, t: float, pose: np.ndarray) -> None:
         g = self.global_
-        plan = navfn_plan(g.costs, (g.ox, g.oy), g.res, (float(pose[0]), float(pose[1])), self.goal)
+        key = (g.version, g.world_to_map(float(pose[0]), float(pose[1])))
+        if key == self._plan_key:
+            plan = self._plan_cache  # same costs, same robot cell: navfn would return the same plan (exact)
+        else:
+            t0 = time.perf_counter()
+            plan = navfn_plan(g.costs, (g.ox, g.oy), g.res, (float(pose[0]), float(pose[1])), self.goal)
+            self._plan_key, self._plan_cache = key, plan
+            self.timing["navfn"] += time.perf_counter() - t0
+            self.calls["navfn"] += 1
         if plan is not None:
             self.n_plans += 1
             self.plan = plan
@@ -278,7 +299,10 @@ class NavigationStack:
                 cmd = (0.0, 0.0)
                 self.state = State.CLEARING
                 self.recovery_trigger = "OSCILLATION_R"
+            t0 = time.perf_counter()
             ok, v, w = self.tp.compute_velocity(self.local, pose, vel)
+            self.timing["local_planner"] += time.perf_counter() - t0
+            self.calls["local_planner"] += 1
             if ok:
                 self.last_valid_control = t
                 if self.recovery_trigger == "CONTROLLING_R":

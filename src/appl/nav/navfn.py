@@ -45,43 +45,34 @@ def _navfn_costs(cmap, allow_unknown):
 
 
 @nb.njit(cache=True)
-def _push(buf, pe, n, pending, cost, ns):
-    if 0 <= n < ns and not pending[n] and cost[n] < COST_OBS and pe < PRIORITY_BUF:
-        buf[pe] = n
-        pending[n] = True
-        return pe + 1
-    return pe
-
-
-@nb.njit(cache=True)
 def _propagate(cost, nx, ny, source, target, cycles):
-    """navfn propNavFnDijkstra from `source` (the robot) until `target` (the goal) has a potential."""
+    """navfn propNavFnDijkstra from `source` (the robot) until `target` (the goal) has a potential.
+
+    The three priority blocks (current, next, over threshold) live in one (3, PRIORITY_BUF) array and are
+    swapped by index, which keeps the loop free of array reassignments."""
     ns = nx * ny
     pot = np.full(ns, POT_HIGH, dtype=np.float32)
     pending = np.zeros(ns, dtype=np.bool_)
-    cur = np.empty(PRIORITY_BUF, dtype=np.int64)
-    nxt = np.empty(PRIORITY_BUF, dtype=np.int64)
-    over = np.empty(PRIORITY_BUF, dtype=np.int64)
-    cur_e = 0
-    nxt_e = 0
-    over_e = 0
+    bufs = np.empty((3, PRIORITY_BUF), dtype=np.int32)
+    ends = np.zeros(3, dtype=np.int64)
+    ic, inx, iov = 0, 1, 2  # which row is current / next / over
     pot[source] = 0.0
-    cur_e = _push(cur, cur_e, source + 1, pending, cost, ns)
-    cur_e = _push(cur, cur_e, source - 1, pending, cost, ns)
-    cur_e = _push(cur, cur_e, source - nx, pending, cost, ns)
-    cur_e = _push(cur, cur_e, source + nx, pending, cost, ns)
-    cur_t = float(COST_OBS)
-    pri_inc = 2.0 * COST_NEUTRAL
+    for n in (source + 1, source - 1, source - nx, source + nx):
+        if 0 <= n < ns and not pending[n] and cost[n] < COST_OBS:
+            bufs[ic, ends[ic]] = n
+            ends[ic] += 1
+            pending[n] = True
+    cur_t = np.float32(COST_OBS)
+    pri_inc = np.float32(2.0 * COST_NEUTRAL)
     reached = False
     for _cycle in range(cycles):
-        if cur_e == 0 and nxt_e == 0:
+        if ends[ic] == 0 and ends[inx] == 0:
             break
-        for q in range(cur_e):
-            pending[cur[q]] = False
-        for q in range(cur_e):
-            n = cur[q]
-            if n < nx or n >= ns - nx:  # border cells are obstacles in navfn; never updated
-                continue
+        ce = ends[ic]
+        for q in range(ce):
+            pending[bufs[ic, q]] = False
+        for q in range(ce):
+            n = bufs[ic, q]
             u = pot[n - nx]
             d = pot[n + nx]
             lft = pot[n - 1]
@@ -89,49 +80,34 @@ def _propagate(cost, nx, ny, source, target, cycles):
             tc = lft if lft < rgt else rgt
             ta = u if u < d else d
             hf = cost[n]
-            if hf < COST_OBS:
-                dc = tc - ta
-                if dc < 0:
-                    dc = -dc
-                    ta = tc
-                if dc >= hf:
-                    p = ta + hf
-                else:
-                    dd = dc / hf
-                    v = -0.2301 * dd * dd + 0.5307 * dd + 0.7040
-                    p = ta + hf * v
-                if p < pot[n]:
-                    le = INVSQRT2 * cost[n - 1]
-                    re = INVSQRT2 * cost[n + 1]
-                    ue = INVSQRT2 * cost[n - nx]
-                    de = INVSQRT2 * cost[n + nx]
-                    pot[n] = p
-                    if p < cur_t:
-                        if lft > p + le:
-                            nxt_e = _push(nxt, nxt_e, n - 1, pending, cost, ns)
-                        if rgt > p + re:
-                            nxt_e = _push(nxt, nxt_e, n + 1, pending, cost, ns)
-                        if u > p + ue:
-                            nxt_e = _push(nxt, nxt_e, n - nx, pending, cost, ns)
-                        if d > p + de:
-                            nxt_e = _push(nxt, nxt_e, n + nx, pending, cost, ns)
-                    else:
-                        if lft > p + le:
-                            over_e = _push(over, over_e, n - 1, pending, cost, ns)
-                        if rgt > p + re:
-                            over_e = _push(over, over_e, n + 1, pending, cost, ns)
-                        if u > p + ue:
-                            over_e = _push(over, over_e, n - nx, pending, cost, ns)
-                        if d > p + de:
-                            over_e = _push(over, over_e, n + nx, pending, cost, ns)
-        cur_e = nxt_e
-        nxt_e = 0
-        cur, nxt = nxt, cur
-        if cur_e == 0:
+            if hf >= COST_OBS:
+                continue
+            dc = tc - ta
+            if dc < 0:
+                dc = -dc
+                ta = tc
+            if dc >= hf:
+                p = ta + hf
+            else:
+                dd = dc / hf
+                v = np.float32(-0.2301) * dd * dd + np.float32(0.5307) * dd + np.float32(0.7040)
+                p = ta + hf * v
+            if p < pot[n]:
+                pot[n] = p
+                row = inx if p < cur_t else iov
+                e = ends[row]
+                for m in (n - 1, n + 1, n - nx, n + nx):
+                    if pot[m] > p + np.float32(INVSQRT2) * cost[m] and not pending[m] and cost[m] < COST_OBS \
+                            and e < PRIORITY_BUF:
+                        bufs[row, e] = m
+                        e += 1
+                        pending[m] = True
+                ends[row] = e
+        ends[ic] = 0
+        ic, inx = inx, ic
+        if ends[ic] == 0:
             cur_t += pri_inc
-            cur_e = over_e
-            over_e = 0
-            cur, over = over, cur
+            ic, iov = iov, ic
         if pot[target] < POT_HIGH:
             reached = True
             break

@@ -21,8 +21,6 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from scipy.ndimage import maximum_filter
-
 from appl.nav.costmap import polygon_cells
 
 PRUNED = -9.0
@@ -97,16 +95,14 @@ def densify_plan(px, py, res):
 
 
 @nb.njit(cache=True)
-def map_grid(costs, px, py, ox, oy, res, within_robot, local_goal_only):
-    """Path field (every in-map plan cell of the first run seeded) or goal field (only the last one).
-    Returns (field int32 [mx, my], local goal cell x, y, started)."""
+def map_grid(costs, px, py, ox, oy, res, within_robot, local_goal_only, dist, qx, qy):
+    """Path field (every in-map plan cell of the first run seeded) or goal field (only the last one), written
+    into `dist` (int32 [mx, my]). qx, qy (int32, nx*ny) are the BFS queue. A cell is "marked" once its value
+    differs from the unreachable sentinel N+1, which is exactly MapGrid's target_mark. Returns (gx, gy, started)."""
     nx, ny = costs.shape
     n_cells = nx * ny
-    dist = np.full((nx, ny), n_cells + 1, dtype=np.int32)
-    mark = np.zeros((nx, ny), dtype=np.bool_)
-    qx = np.empty(n_cells, dtype=np.int32)
-    qy = np.empty(n_cells, dtype=np.int32)
-    head = 0
+    unreach = n_cells + 1
+    dist[:, :] = unreach
     tail = 0
     started = False
     gx = -1
@@ -114,69 +110,77 @@ def map_grid(costs, px, py, ox, oy, res, within_robot, local_goal_only):
     for k in range(px.shape[0]):
         wx = px[k]
         wy = py[k]
-        inside = wx >= ox and wy >= oy
-        mx = int((wx - ox) / res) if inside else -1
-        my = int((wy - oy) / res) if inside else -1
-        if inside and mx < nx and my < ny and costs[mx, my] != 255:
-            started = True
-            if local_goal_only:
-                gx = mx
-                gy = my
-            elif not mark[mx, my]:
-                dist[mx, my] = 0
-                mark[mx, my] = True
-                qx[tail] = mx
-                qy[tail] = my
-                tail += 1
-            else:
-                dist[mx, my] = 0
-        elif started:
+        if wx >= ox and wy >= oy:
+            mx = int((wx - ox) / res)
+            my = int((wy - oy) / res)
+            if mx < nx and my < ny and costs[mx, my] != 255:
+                started = True
+                if local_goal_only:
+                    gx = mx
+                    gy = my
+                elif dist[mx, my] != 0:
+                    dist[mx, my] = 0
+                    qx[tail] = mx
+                    qy[tail] = my
+                    tail += 1
+                continue
+        if started:
             break
     if local_goal_only and gx >= 0:
         dist[gx, gy] = 0
-        mark[gx, gy] = True
         qx[tail] = gx
         qy[tail] = gy
         tail += 1
+    head = 0
     while head < tail:
         cx = qx[head]
         cy = qy[head]
         head += 1
-        cd = dist[cx, cy]
+        nd = dist[cx, cy] + 1
         for k in range(4):
+            ax = cx
+            ay = cy
             if k == 0:
                 if cx == 0:
                     continue
                 ax = cx - 1
-                ay = cy
             elif k == 1:
                 if cx == nx - 1:
                     continue
                 ax = cx + 1
-                ay = cy
             elif k == 2:
                 if cy == 0:
                     continue
-                ax = cx
                 ay = cy - 1
             else:
                 if cy == ny - 1:
                     continue
-                ax = cx
                 ay = cy + 1
-            if mark[ax, ay]:
+            if dist[ax, ay] != unreach:
                 continue
-            mark[ax, ay] = True
             c = costs[ax, ay]
-            if not within_robot[ax, ay] and (c == 254 or c == 253 or c == 255):
+            if (c == 254 or c == 253 or c == 255) and not within_robot[ax, ay]:
                 dist[ax, ay] = n_cells
                 continue
-            if cd + 1 < dist[ax, ay]:
-                dist[ax, ay] = cd + 1
+            dist[ax, ay] = nd
             qx[tail] = ax
             qy[tail] = ay
             tail += 1
-    return dist, gx, gy, started
+    return gx, gy, started
+
+
+@nb.njit(cache=True)
+def nonfree_sat(costs):
+    """Summed-area table of (cost > 0), shape (nx+1, ny+1): O(1) "is any cell in this box non-free"."""
+    nx, ny = costs.shape
+    sat = np.zeros((nx + 1, ny + 1), dtype=np.int32)
+    for i in range(nx):
+        row = 0
+        for j in range(ny):
+            if costs[i, j] > 0:
+                row += 1
+            sat[i + 1, j + 1] = sat[i, j + 1] + row
+    return sat
 
 
 # ------------------------------------------------------------------------------------------ footprint (C.2)
@@ -233,8 +237,14 @@ def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k):
     cmy = int((y - oy) / res)
     if cmx >= nx or cmy >= ny:
         return -3.0
-    if near_k > 0 and near_k <= cmx < nx - near_k and near_k <= cmy < ny - near_k and not near[cmx, cmy]:
-        return 0.0
+    if near_k > 0 and near_k <= cmx < nx - near_k and near_k <= cmy < ny - near_k:
+        # every perimeter cell lies within near_k cells of the centre: if that box is free the cost is 0
+        x0 = cmx - near_k
+        x1 = cmx + near_k + 1
+        y0 = cmy - near_k
+        y1 = cmy + near_k + 1
+        if near[x1, y1] - near[x0, y1] - near[x1, y0] + near[x0, y0] == 0:
+            return 0.0
     c = math.cos(th)
     s = math.sin(th)
     n = fp.shape[0]
@@ -495,8 +505,8 @@ class TrajectoryPlanner:
         self.counts = np.zeros(2, dtype=np.int64)
         self.last_path_field: np.ndarray | None = None
         self.last_goal_field: np.ndarray | None = None
-        circ = float(np.max(np.hypot(self.footprint[:, 0], self.footprint[:, 1])))
-        self._circ = circ
+        self._circ = float(np.max(np.hypot(self.footprint[:, 0], self.footprint[:, 1])))
+        self._buf: tuple | None = None  # reused work arrays for the distance fields
 
     def set_plan(self, plan: np.ndarray, goal_yaw: float) -> None:
         """setPlan: a new global plan; clears the goal latch (not the oscillation/escape flags)."""
@@ -535,20 +545,24 @@ class TrajectoryPlanner:
         c, s = math.cos(th), math.sin(th)
         fx = x + c * self.footprint[:, 0] - s * self.footprint[:, 1]
         fy = y + s * self.footprint[:, 0] + c * self.footprint[:, 1]
-        within = np.zeros(costs.shape, dtype=np.bool_)
+        if self._buf is None or self._buf[0].shape != costs.shape:
+            self._buf = (np.empty(costs.shape, np.int32), np.empty(costs.shape, np.int32),
+                         np.empty(costs.size, np.int32), np.empty(costs.size, np.int32), np.zeros(costs.shape, np.bool_))
+        pdist, gdist, qx, qy, within = self._buf
         cells = polygon_cells(fx, fy, costmap.ox, costmap.oy, res, costmap.nx, costmap.ny, True)
+        within[:, :] = False
         within[cells[:, 0], cells[:, 1]] = True
         px, py = densify_plan(np.ascontiguousarray(plan[:, 0]), np.ascontiguousarray(plan[:, 1]), res)
-        pdist, _, _, started = map_grid(costs, px, py, costmap.ox, costmap.oy, res, within, False)
-        gdist, _, _, _ = map_grid(costs, px, py, costmap.ox, costmap.oy, res, within, True)
+        map_grid(costs, px, py, costmap.ox, costmap.oy, res, within, False, pdist, qx, qy)
+        map_grid(costs, px, py, costmap.ox, costmap.oy, res, within, True, gdist, qx, qy)
         self.last_path_field = pdist
         self.last_goal_field = gdist
         if cfg.exact_pruning:
             k = int(math.ceil(self._circ / res)) + 1
-            near = maximum_filter(costs > 0, size=2 * k + 1, mode="constant", cval=True)
+            near = nonfree_sat(costs)
         else:
             k = 0
-            near = np.ones((1, 1), dtype=np.bool_)
+            near = np.zeros((1, 1), dtype=np.int32)
         scale = res if cfg.meter_scoring_effective else 1.0
         fgx, fgy = float(plan[-1, 0]), float(plan[-1, 1])
         cost, v, w = create_trajectories(
@@ -572,7 +586,7 @@ class TrajectoryPlanner:
         scale = res if cfg.meter_scoring_effective else 1.0
         end = np.empty(3)
         c = rollout(costmap.costs, self.last_path_field, self.last_goal_field, costmap.ox, costmap.oy, res,
-                    self.footprint, np.ones((1, 1), dtype=np.bool_), 0, float(pose[0]), float(pose[1]),
+                    self.footprint, np.zeros((1, 1), dtype=np.int32), 0, float(pose[0]), float(pose[1]),
                     float(pose[2]), float(vel[0]), float(vel[1]), float(v), float(w), cfg.acc_lim_x,
                     cfg.acc_lim_theta, cfg.sim_time, cfg.sim_granularity, cfg.angular_sim_granularity,
                     p.pdist_scale * scale, p.gdist_scale * scale, p.occdist_scale, np.inf, end)

@@ -104,8 +104,10 @@ class Jackal:
             z = self.rng.standard_normal(2)
             self._nv = decay * self._nv + kick * cfg.motion_noise_v * z[0]
             self._nw = decay * self._nw + kick * cfg.motion_noise_w * z[1]
-        s.v = min(max(self._v + self._nv, -cfg.max_v), cfg.max_v)
-        s.w = min(max(self._w + self._nw, -cfg.max_w), cfg.max_w)
+        # a base at rest stays at rest: the disturbance fades in with the tracked motion
+        moving = min(1.0, abs(self._v) / 0.1 + abs(self._w) / 0.3)
+        s.v = min(max(self._v + moving * self._nv, -cfg.max_v), cfg.max_v)
+        s.w = min(max(self._w + moving * self._nw, -cfg.max_w), cfg.max_w)
         # exact unicycle integration over the step (arc)
         if abs(s.w) > 1e-9:
             r = s.v / s.w

@@ -1,0 +1,213 @@
+"""The `appl` command. Subcommands mirror the library:
+
+  appl demo                     the main job: default planner vs another parameter set on generated worlds
+  appl worlds list SPEC         list worlds (barn:test, gen:5, course:appld, a world file, a ROS map ...)
+  appl worlds save SPEC OUT     write a world as an appl world file (YAML/JSON) or a ROS map (PGM + YAML)
+  appl run WORLD                run one world, save its picture and its log
+  appl params show|export       the parameter space Theta, or a parameter set as a ROS YAML
+  appl bench [--quick]          speed figures of the simulator and the navigation stack
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from appl.nav.params import APPL_SPACE, SPACES, ParamError, ParamSpace, load_param_file
+from appl.world.world import WorldError
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def parse_params(space: ParamSpace, param_file: str | None, sets: list[str] | None) -> np.ndarray:
+    """A parameter set from a file and/or name=value pairs (the rest: the space's defaults)."""
+    theta = load_param_file(param_file, space) if param_file else space.default.copy()
+    values = dict(zip(space.names, theta))
+    for item in sets or []:
+        if "=" not in item:
+            raise CliError(f"--set expects name=value, got {item!r} (e.g. --set max_vel_x=1.5)")
+        k, v = item.split("=", 1)
+        if k not in values:
+            raise CliError(f"unknown parameter {k!r}; known: {', '.join(space.names)}")
+        try:
+            values[k] = float(v)
+        except ValueError:
+            raise CliError(f"--set {k}: {v!r} is not a number") from None
+    return space.validate(values, "raise")
+
+
+def _space(name: str) -> ParamSpace:
+    if name not in SPACES:
+        raise CliError(f"unknown parameter space {name!r}; known: {', '.join(SPACES)}")
+    return SPACES[name]
+
+
+# ---------------------------------------------------------------------------------------------- commands
+def cmd_worlds(args: argparse.Namespace) -> int:
+    from appl.world.registry import resolve_worlds
+
+    worlds = resolve_worlds(args.spec, barn_root=args.barn)
+    if args.action == "list":
+        for w in worlds:
+            print(w.summary())
+        print(f"{len(worlds)} world(s)")
+        return 0
+    if len(worlds) != 1:
+        raise CliError(f"'worlds save' needs a spec naming one world; {args.spec!r} gives {len(worlds)}")
+    out = Path(args.out)
+    if out.suffix in (".yaml", ".yml") and args.ros_map:
+        from appl.world.mapfile import save_ros_map
+
+        save_ros_map(worlds[0], out)
+    else:
+        from appl.world.fileformat import save_world
+
+        save_world(worlds[0], out)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from appl.episode.render import render_run
+    from appl.episode.runner import EpisodeConfig, run_episode
+    from appl.meta import run_record, write_json_atomic
+    from appl.policies.base import FixedPolicy
+    from appl.world.registry import resolve_worlds
+
+    space = _space(args.space)
+    worlds = resolve_worlds(args.world, barn_root=args.barn)
+    if len(worlds) != 1:
+        raise CliError(f"'run' needs one world; {args.world!r} gives {len(worlds)} (try e.g. barn:12)")
+    world = worlds[0]
+    theta = parse_params(space, args.params, args.set)
+    cfg = EpisodeConfig(time_limit=args.time_limit, goal_radius=args.goal_radius)
+    res = run_episode(world, FixedPolicy(theta, space), seed=args.seed, config=cfg)
+    out = Path(args.out)
+    name = world.name.replace(":", "_").replace("/", "_")
+    png = render_run(out / f"{name}_seed{args.seed}.png", world, res, res.stack.global_, res.stack.plan,
+                     res.stack.padded, space.names)
+    log = {k: v for k, v in res.log.items()}
+    np.savez_compressed(out / f"{name}_seed{args.seed}_log.npz", **log)
+    write_json_atomic(out / f"{name}_seed{args.seed}.json",
+                      {"result": res.summary(), "recoveries": res.recovery_log, "params": space.as_dict(theta),
+                       **run_record(cfg, {"seed": args.seed})})
+    s = res.summary()
+    print(f"{world.name}: {s['outcome']} in {s['time']:.2f} s, path {s['path_length']:.2f} m, "
+          f"{s['recoveries']} recoveries, wall {s['wall_time']:.2f} s")
+    print(f"picture: {png}")
+    return 0
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    space = _space(args.space)
+    if args.action == "show":
+        print(f"parameter space {space.name} ({space.dim} parameters)")
+        for p in space.params:
+            kind = "int" if p.integer else "float"
+            print(f"  {p.name:18s} {kind:5s} [{p.low:g}, {p.high:g}]  default {p.default:g}")
+        return 0
+    theta = parse_params(space, args.params, args.set)
+    text = space.to_ros_yaml(theta)
+    if args.out:
+        from appl.meta import write_text_atomic
+
+        write_text_atomic(args.out, text)
+        print(f"wrote {args.out}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from appl.bench import run_bench
+
+    run_bench(quick=args.quick, barn_root=args.barn, peer=not args.no_peer)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from appl.demo import run_demo
+
+    run_demo(out=Path(args.out), n_worlds=args.worlds, seed=args.seed, quick=args.quick)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="appl", description="Adaptive Planner Parameter Learning on a fast 2D Jackal "
+                                "simulator with a faithful ROS move_base / TrajectoryPlanner stack.",
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--barn", metavar="DIR", help="BARN dataset folder (default: $APPL_BARN_DIR or ../shared/barn)")
+
+    d = sub.add_parser("demo", help="the main job: compare two parameter sets on generated worlds, write pictures")
+    d.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    d.add_argument("--worlds", type=int, default=6, help="number of generated worlds (default 6)")
+    d.add_argument("--seed", type=int, default=0, help="seed of the worlds and trials")
+    d.add_argument("--quick", action="store_true", help="fewer, shorter trials (for CI)")
+    d.set_defaults(func=cmd_demo)
+
+    from appl.world.registry import list_world_sources
+
+    w = sub.add_parser("worlds", help="list or save worlds", formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="world specs:\n" + list_world_sources())
+    w.add_argument("action", choices=["list", "save"])
+    w.add_argument("spec", help="world spec, e.g. barn:test, gen:5, course:appld, world.yaml")
+    w.add_argument("out", nargs="?", help="output file for 'save' (.yaml/.json world file)")
+    w.add_argument("--ros-map", action="store_true", help="save as a ROS map_server map (PGM + YAML)")
+    common(w)
+    w.set_defaults(func=cmd_worlds)
+
+    r = sub.add_parser("run", help="run one world with a parameter set; save picture, log and summary")
+    r.add_argument("world", help="one world, e.g. barn:12, gen:seed=3, course:appld, world.yaml")
+    r.add_argument("--params", metavar="FILE", help="parameter file (YAML/JSON mapping, or a ROS YAML from appl)")
+    r.add_argument("--set", action="append", metavar="NAME=VALUE", help="override one parameter (repeatable)")
+    r.add_argument("--space", default=APPL_SPACE.name, help=f"parameter space (default {APPL_SPACE.name})")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--time-limit", type=float, default=100.0, help="seconds (default 100, BARN Challenge)")
+    r.add_argument("--goal-radius", type=float, default=1.0, help="success radius in metres (default 1.0)")
+    r.add_argument("--out", default="runs/run", help="output folder (default runs/run)")
+    common(r)
+    r.set_defaults(func=cmd_run)
+
+    pa = sub.add_parser("params", help="show the parameter space, or export a parameter set as ROS YAML")
+    pa.add_argument("action", choices=["show", "export"])
+    pa.add_argument("--params", metavar="FILE")
+    pa.add_argument("--set", action="append", metavar="NAME=VALUE")
+    pa.add_argument("--space", default=APPL_SPACE.name)
+    pa.add_argument("--out", metavar="FILE", help="write the YAML here instead of printing it")
+    pa.set_defaults(func=cmd_params)
+
+    b = sub.add_parser("bench", help="speed figures: real-time factor, us per planner query, vs ir-sim")
+    b.add_argument("--quick", action="store_true", help="a short run (CI)")
+    b.add_argument("--no-peer", action="store_true", help="skip the ir-sim comparison")
+    common(b)
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except (CliError, WorldError, ParamError) as exc:
+        print(f"appl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""Parameter space Theta: bounds, rounding, normalisation, clipping policy, ROS export, parameter files."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given
+from hypothesis import strategies as st
+
+from appl.nav.params import APPL_SPACE, JACKAL_DEFAULTS, Param, ParamClipWarning, ParamError, ParamSpace, load_param_file
+
+
+def test_defaults_and_bounds():
+    assert tuple(APPL_SPACE.default) == JACKAL_DEFAULTS
+    assert APPL_SPACE.names == ("max_vel_x", "max_vel_theta", "vx_samples", "vtheta_samples", "occdist_scale",
+                                "pdist_scale", "gdist_scale", "inflation_radius")
+    assert list(APPL_SPACE.low) == [0.2, 0.314, 4, 4, 0.05, 0.1, 0.1, 0.01]
+    assert list(APPL_SPACE.high) == [2.0, 3.14, 20, 60, 1.0, 1.5, 2.0, 0.5]
+
+
+def test_out_of_bounds_policy_is_explicit():
+    bad = {"max_vel_x": 5.0}
+    with pytest.raises(ParamError, match="max_vel_x=5 not in"):
+        APPL_SPACE.validate(bad, "raise")
+    with pytest.warns(ParamClipWarning, match="max_vel_x"):
+        v = APPL_SPACE.validate(bad, "warn")
+    assert v[0] == 2.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert APPL_SPACE.validate(bad, "clip")[0] == 2.0
+
+
+def test_integer_parameters_are_rounded():
+    v = APPL_SPACE.validate({"vx_samples": 6.7, "vtheta_samples": 19.2}, "raise")
+    assert v[2] == 7 and v[3] == 19
+
+
+def test_nonfinite_and_shape_errors():
+    with pytest.raises(ParamError, match="non-finite"):
+        APPL_SPACE.validate([math.nan] + list(JACKAL_DEFAULTS[1:]))
+    with pytest.raises(ParamError, match="expected 8 values"):
+        APPL_SPACE.validate([1.0, 2.0])
+    with pytest.raises(ParamError, match="unknown parameter"):
+        APPL_SPACE.validate({"max_speed": 1.0})
+
+
+@given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1, 1)), min_size=8, max_size=8))
+def test_denormalize_is_always_inside_theta(action):
+    theta = APPL_SPACE.denormalize(np.array(action))
+    assert np.all(theta >= APPL_SPACE.low) and np.all(theta <= APPL_SPACE.high)
+    assert theta[2] == int(theta[2]) and theta[3] == int(theta[3])
+
+
+def test_normalize_round_trip():
+    t = APPL_SPACE.default
+    assert np.allclose(APPL_SPACE.denormalize(APPL_SPACE.normalize(t)), t)
+    assert np.allclose(APPL_SPACE.normalize(APPL_SPACE.low), -1) and np.allclose(APPL_SPACE.normalize(APPL_SPACE.high), 1)
+
+
+def test_ros_yaml_export_and_reload(tmp_path):
+    text = APPL_SPACE.to_ros_yaml(APPL_SPACE.default)
+    data = yaml.safe_load(text)
+    tp = data["move_base"]["TrajectoryPlannerROS"]
+    assert tp["path_distance_bias"] == 0.75 and tp["goal_distance_bias"] == 1.0 and tp["vx_samples"] == 6
+    assert tp["min_vel_theta"] == -1.57
+    assert data["move_base"]["local_costmap"]["inflater_layer"]["inflation_radius"] == 0.3
+    assert data["move_base"]["global_costmap"]["inflater_layer"]["inflation_radius"] == 0.3
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    assert np.allclose(load_param_file(str(f)), APPL_SPACE.default)
+
+
+def test_param_file_errors(tmp_path):
+    f = tmp_path / "p.yaml"
+    f.write_text("max_vel_x: fast\n")
+    with pytest.raises(ParamError, match="must be a number"):
+        load_param_file(str(f))
+    f.write_text("max_vel_x: 9\n")
+    with pytest.raises(ParamError, match="out of bounds"):
+        load_param_file(str(f))
+    f.write_text("[1, 2\n")
+    with pytest.raises(ParamError, match="not valid YAML"):
+        load_param_file(str(f))
+    with pytest.raises(ParamError, match="not found"):
+        load_param_file(str(tmp_path / "missing.yaml"))
+
+
+def test_custom_space_declaration():
+    space = ParamSpace((Param("max_vel_x", 0.1, 1.0, 0.5), Param("vx_samples", 3, 9, 5, integer=True)), name="mine")
+    assert space.dim == 2 and space.validate([2.0, 4.4], "clip").tolist() == [1.0, 4.0]
+    with pytest.raises(ParamError, match="default"):
+        Param("bad", 0.0, 1.0, 2.0)
+    with pytest.raises(ParamError, match="twice"):
+        ParamSpace((Param("a", 0, 1, 0.5), Param("a", 0, 1, 0.5)))
