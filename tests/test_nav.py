@@ -196,3 +196,15 @@ def test_commands_never_exceed_active_limits(action, v0, w0, n_obst, seed):
     assert abs(w) <= max(p["max_vel_theta"], cfg.min_in_place_vel_theta) + 1e-9
     if not ok:
         assert v == 0 and w == 0
+
+
+def test_lowered_max_vel_x_descends_like_ros_when_limits_are_not_enforced():
+    cfg = TrajectoryPlannerConfig(enforce_velocity_limits=False)
+    cm = _costmap_with_lethal([], n=200)
+    tp = TrajectoryPlanner(cfg, PADDED, PlannerParams(max_vel_x=1.1))
+    tp.set_plan(np.c_[np.full(200, 5.0), np.linspace(2.0, 9.9, 200)], math.pi / 2)
+    ok, v, w = tp.compute_velocity(cm, np.array([5.0, 2.0, math.pi / 2]), (2.0, 0.0))
+    assert ok and v == pytest.approx(1.5)  # window [v - acc * dt, max_vel_x] runs downward from 1.5
+    cm, tp, pose, _ = _planner_scene(v=2.0, params=PlannerParams(max_vel_x=1.1))
+    ok, v, w = tp.compute_velocity(cm, pose, (2.0, 0.0))
+    assert ok and v == pytest.approx(1.1)  # default: clamped to the active limit

@@ -20,6 +20,9 @@ The ir-sim scene (written as a YAML world file to a temporary directory and load
 What ir-sim cannot represent exactly: its circles are shapely buffers, i.e. 64-sided polygons (radial error
 <= r * (1 - cos(pi / 64)), 0.12 mm for a 0.1 m cylinder); ir-sim's lidar clips a return closer than
 range_min to range_min and a miss to range_max, where appl reports +inf for both.
+Cost note: ir-sim's lidar tests every beam against every boundary edge of each object whose bounding box meets
+the 30 m beam fan, so BARN (209 cylinders x 64 edges, 720 beams) is ~9.6 M beam-edge tests per step, done in numpy;
+that ray casting is ~95% of ir-sim's step time (cProfile).
 
 Command: a heading-to-goal rule from the robot's state each step, v = 0.5 m/s and
 w = clip(2 * wrap(bearing_to_goal - yaw), -4, 4) rad/s (zero once within 0.1 m of the goal). Every step the lidar

@@ -52,6 +52,11 @@ class TrajectoryPlannerConfig:
     # indeterminate; True matches the intent of the Jackal's `meter_scoring: true`.
     meter_scoring_effective: bool = True
     exact_pruning: bool = True  # the exact optimisations above; False = plain loops (for tests)
+    # Safety (named deviation): ROS lets the dynamic window start above a freshly lowered max_vel_x and descend
+    # at acc_lim_x * sim_period per cycle (reference 2.4/7), so for a few cycles it commands more than the active
+    # max_vel_x. APPL's promise is that the planner never exceeds its limits, so by default the command is
+    # clamped to [escape_vel, max_vel_x] x [-w_max, w_max]; the base then brakes at its own limits.
+    enforce_velocity_limits: bool = True
 
 
 @dataclass
@@ -533,6 +538,11 @@ class TrajectoryPlanner:
         cost, v, w = self.find_best_path(costmap, transformed, pose, vel)
         if cost < 0:
             return False, 0.0, 0.0
+        if cfg.enforce_velocity_limits:
+            p = self.params
+            v = min(max(v, min(cfg.escape_vel, 0.0)), max(p.max_vel_x, cfg.min_vel_x))
+            wmax = max(p.max_vel_theta, cfg.min_in_place_vel_theta)
+            w = min(max(w, -wmax), wmax)
         return True, v, w
 
     def find_best_path(self, costmap, plan: np.ndarray, pose: np.ndarray, vel: tuple[float, float]

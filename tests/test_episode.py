@@ -1,0 +1,101 @@
+"""Episode runner, parameter policies, pictures, the CLI's user errors."""
+
+import math
+
+import numpy as np
+import pytest
+
+from appl.cli import main
+from appl.episode.render import render_profile, render_run
+from appl.episode.runner import EpisodeConfig, run_episode
+from appl.nav.params import APPL_SPACE
+from appl.policies.base import FixedPolicy
+from appl.world.courses import make_course
+from appl.world.world import Pose2D, World
+
+
+@pytest.fixture(scope="module")
+def open_world():
+    return make_course(["open"], seed=0)
+
+
+class RecordingPolicy:
+    """Switches max_vel_x between two values and records when it was asked."""
+
+    space = APPL_SPACE
+
+    def __init__(self):
+        self.asked = []
+
+    def reset(self):
+        self.asked.clear()
+
+    def __call__(self, obs):
+        self.asked.append(obs.t)
+        assert obs.scan.shape == (720,) and math.isfinite(obs.local_goal_angle)
+        theta = APPL_SPACE.default.copy()
+        theta[0] = 0.5 if len(self.asked) % 2 else 1.0
+        return theta
+
+
+def test_default_planner_reaches_the_goal_in_open_space(open_world, tmp_path):
+    res = run_episode(open_world, FixedPolicy(), seed=0, config=EpisodeConfig(time_limit=60))
+    assert res.outcome == "success"
+    d = math.hypot(open_world.goal[0] - open_world.start.x, open_world.goal[1] - open_world.start.y)
+    assert res.time > (d - 1.0) / 0.5 * 0.95  # success within 1 m; the default caps max_vel_x at 0.5 m/s
+    assert res.path_length > d - 1.0
+    assert np.all(np.abs(res.log["cmd_v"]) <= 0.5 + 1e-9)
+    png = render_run(tmp_path / "run.png", open_world, res, res.stack.global_, res.stack.plan, res.stack.padded)
+    assert png.exists() and png.stat().st_size > 10_000
+
+
+def test_policy_is_queried_every_period_and_logged(open_world, tmp_path):
+    pol = RecordingPolicy()
+    res = run_episode(open_world, pol, seed=1, config=EpisodeConfig(time_limit=6, policy_period=2.0))
+    assert pol.asked == pytest.approx([0.0, 2.0, 4.0])
+    assert res.log["theta"].shape == (3, 8) and list(res.log["theta"][:, 0]) == [0.5, 1.0, 0.5]
+    assert render_profile(tmp_path / "p.png", res, APPL_SPACE.names).exists()
+
+
+def test_out_of_bounds_policy_output_is_clipped_before_the_planner(open_world):
+    class Wild:
+        space = APPL_SPACE
+
+        def reset(self):
+            pass
+
+        def __call__(self, obs):
+            return np.array([50.0, -3, 1e6, 0, 9, 9, 9, -1])
+
+    res = run_episode(open_world, Wild(), seed=0, config=EpisodeConfig(time_limit=3))
+    th = res.log["theta"][0]
+    assert np.all(th >= APPL_SPACE.low) and np.all(th <= APPL_SPACE.high)
+    assert np.all(np.abs(res.log["cmd_v"]) <= APPL_SPACE.high[0] + 1e-9)
+
+
+def test_collision_ends_the_trial():
+    w = World("wall", circles=[[0.6, 0.0, 0.3]], segments=[], start=Pose2D(0, 0, 0), goal=(3.0, 0.0))
+    cfg = EpisodeConfig(time_limit=5)
+    cfg.nav.planner.escape_vel = 0.5  # a forward "escape" drives straight into it
+    cfg.nav.planner.min_vel_x = 0.5
+    res = run_episode(w, FixedPolicy(), seed=0, config=cfg)
+    assert res.outcome in ("collision", "timeout")
+
+
+def test_repeated_trials_differ_with_the_seed(open_world):
+    cfg = EpisodeConfig(time_limit=4, start_jitter_xy=0.05)
+    a = run_episode(open_world, seed=1, config=cfg)
+    b = run_episode(open_world, seed=1, config=cfg)
+    c = run_episode(open_world, seed=2, config=cfg)
+    assert np.array_equal(a.log["x"], b.log["x"]) and not np.array_equal(a.log["x"], c.log["x"])
+
+
+def test_cli_errors_are_one_line(capsys, tmp_path):
+    assert main(["run", "nowhere:1"]) == 2
+    assert "error" in capsys.readouterr().err
+    assert main(["run", "gen:seed=1", "--set", "max_vel_x=9", "--out", str(tmp_path)]) == 2
+    assert "out of bounds" in capsys.readouterr().err
+    assert main(["run", "gen:seed=1", "--set", "speed=1", "--out", str(tmp_path)]) == 2
+    assert "unknown parameter" in capsys.readouterr().err
+    assert main(["params", "export", "--set", "max_vel_x=1.5"]) == 0
+    assert "max_vel_x: 1.5" in capsys.readouterr().out
