@@ -99,3 +99,17 @@ def test_cli_errors_are_one_line(capsys, tmp_path):
     assert "unknown parameter" in capsys.readouterr().err
     assert main(["params", "export", "--set", "max_vel_x=1.5"]) == 0
     assert "max_vel_x: 1.5" in capsys.readouterr().out
+
+
+def test_exact_optimisations_do_not_change_a_single_command():
+    from appl.world.generator import generate_world
+
+    w = generate_world(3, fill=0.25, passes=2)
+    fast = EpisodeConfig(time_limit=12)
+    plain = EpisodeConfig(time_limit=12)
+    plain.nav.planner.exact_pruning = False
+    a = run_episode(w, seed=5, config=fast)
+    b = run_episode(w, seed=5, config=plain)
+    assert a.stack.tp.counts[1] > 0  # the pruning did prune something
+    for k in ("x", "y", "yaw", "cmd_v", "cmd_w"):
+        assert np.array_equal(a.log[k], b.log[k]), k

@@ -15,7 +15,7 @@ from appl.nav.trajectory_planner import (PlannerParams, TrajectoryPlanner, Traje
 
 JACKAL_FP = np.array([[-0.21, -0.165], [-0.21, 0.165], [0.21, 0.165], [0.21, -0.165]])
 PADDED = pad_footprint(JACKAL_FP, 0.1)
-NO_SAT = np.zeros((1, 1), dtype=np.int32)
+NO_SAT = np.zeros((2, 1, 1), dtype=np.int32)
 
 
 def test_padded_footprint_radii():
@@ -208,3 +208,19 @@ def test_lowered_max_vel_x_descends_like_ros_when_limits_are_not_enforced():
     cm, tp, pose, _ = _planner_scene(v=2.0, params=PlannerParams(max_vel_x=1.1))
     ok, v, w = tp.compute_velocity(cm, pose, (2.0, 0.0))
     assert ok and v == pytest.approx(1.1)  # default: clamped to the active limit
+
+
+@pytest.mark.parametrize("rolling", [False, True])
+def test_incremental_inflation_equals_full_reinflation(rolling):
+    from appl.nav.costmap import _inflate
+
+    rng = np.random.default_rng(0)
+    cm = Costmap2D(120, 120, (0.0, 0.0), CostmapConfig(), PADDED, rolling=rolling)
+    for _ in range(40):
+        x, y = rng.uniform(2, 4, 2)
+        ang = rng.uniform(-np.pi, np.pi, 200)
+        r = rng.uniform(0.3, 3.5, 200)
+        cm.update(np.array([x, y, 0.0]), (x, y), x + r * np.cos(ang), y + r * np.sin(ang))
+    full = np.zeros_like(cm.costs)
+    _inflate(cm.obstacles, full, cm.kernel, 0, cm.nx, 0, cm.ny)
+    assert np.array_equal(cm.costs, full)

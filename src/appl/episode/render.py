@@ -60,6 +60,10 @@ def draw_run(ax, world: World, log: dict, costmap=None, plan: np.ndarray | None 
         back = log["v"] < -0.05
         if back.any():
             ax.scatter(x[back], y[back], s=10, marker="x", color="c", label="backing up")
+        spin = (np.abs(log["v"]) < 0.05) & (np.abs(log["w"]) > 0.2) & ~rec
+        if spin.any():
+            ax.scatter(x[spin], y[spin], s=12, marker="o", facecolors="none", edgecolors="tab:orange",
+                       linewidths=0.5, label="rotating in place")
     if footprint is not None and len(x):
         t = log["t"]
         marks = np.searchsorted(t, np.arange(0.0, t[-1] + 1e-9, every))

@@ -7,10 +7,12 @@ robot discovers obstacles as it drives.
 Per update (`update`): move the rolling window, raytrace-clear along every valid beam (up to raytrace_range),
 mark returns closer than obstacle_range as lethal, clear the padded footprint, then re-inflate the touched bounds.
 
-Named deviation (exact, not approximate): inflation writes, for every cell, the cost of its *nearest* lethal cell
+Named deviations (exact, not approximate): inflation writes, for every cell, the cost of its *nearest* lethal cell
 within `ceil(inflation_radius / res)` cells (a max-stamp of the precomputed kernel). ROS's breadth-first inflation
 takes the cost of the first seed that reaches a cell, which approximates the nearest one; the two differ only in
-rare cells where that approximation errs.
+rare cells where that approximation errs. Costs are always the inflation of the current obstacle layer: an update
+re-inflates around the cells it changed, and a rolling-window shift re-inflates the border bands (ROS keeps, just
+beyond its update bounds near the window's border, inflation of cells that have left the window).
 """
 
 from __future__ import annotations
@@ -314,6 +316,17 @@ class Costmap2D:
         self.oy += cy * self.res
         self.obstacles = _shift(self.obstacles, cx, cy, 0)
         self.costs = _shift(self.costs, cx, cy, 0)
+        # cells near the borders may hold inflation of cells that just left the window, and the exposed cells
+        # none of the lethal cells next to them: recompute those bands so costs stay the inflation of obstacles
+        r = self.kernel_radius
+        if cx:
+            w = min(self.nx, r + abs(cx))
+            _inflate(self.obstacles, self.costs, self.kernel, 0, w, 0, self.ny)
+            _inflate(self.obstacles, self.costs, self.kernel, self.nx - w, self.nx, 0, self.ny)
+        if cy:
+            w = min(self.ny, r + abs(cy))
+            _inflate(self.obstacles, self.costs, self.kernel, 0, self.nx, 0, w)
+            _inflate(self.obstacles, self.costs, self.kernel, 0, self.nx, self.ny - w, self.ny)
         self.version += 1
 
     def update(self, robot_pose: np.ndarray, sensor_xy: tuple[float, float], hits_x: np.ndarray,
@@ -340,12 +353,15 @@ class Costmap2D:
         fy = y + s * self.footprint[:, 0] + c * self.footprint[:, 1]
         cells = polygon_cells(fx, fy, self.ox, self.oy, self.res, self.nx, self.ny, True)
         self.obstacles[cells[:, 0], cells[:, 1]] = 0
-        if np.array_equal(before, self.obstacles[bx0:bx1, by0:by1]):
+        changed = before != self.obstacles[bx0:bx1, by0:by1]
+        if not changed.any():
             return  # nothing changed: the inflated costs are the same (exact skip)
-        # re-inflate the cells whose nearest lethal cell may have changed
+        # re-inflate only the cells within the kernel radius of a changed cell (inflation is local, so exact)
+        cx = np.flatnonzero(changed.any(axis=1))
+        cy = np.flatnonzero(changed.any(axis=0))
         r = self.kernel_radius
-        _inflate(self.obstacles, self.costs, self.kernel, max(0, bx0 - r), min(self.nx, bx1 + r), max(0, by0 - r),
-                 min(self.ny, by1 + r))
+        _inflate(self.obstacles, self.costs, self.kernel, max(0, bx0 + cx[0] - r), min(self.nx, bx0 + cx[-1] + r + 1),
+                 max(0, by0 + cy[0] - r), min(self.ny, by0 + cy[-1] + r + 1))
         self.version += 1
 
     def reset(self) -> None:

@@ -10,7 +10,7 @@ move_base's PLANNING / CONTROLLING / CLEARING state machine with controller and 
 recovery list (conservative reset, rotate, aggressive reset, rotate).
 
 Named deviations:
-  * the global costmap covers the world's bounding box plus `global_margin` (default 2 m) rather than a fixed
+  * the global costmap covers the world's bounding box plus `global_margin` (default 1 m) rather than a fixed
     40 x 40 m square: outside it nothing can ever be sensed, so plans are the same unless they would detour
     further than the margin around the whole world;
   * the planner "thread" runs synchronously at the start of a controller tick when it is due, so a plan is
@@ -28,7 +28,7 @@ from enum import Enum
 import numpy as np
 
 from appl.nav.costmap import Costmap2D, CostmapConfig, pad_footprint
-from appl.nav.navfn import navfn_plan
+from appl.nav.navfn import NavfnPlanner
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.nav.trajectory_planner import (PlannerParams, TrajectoryPlanner, TrajectoryPlannerConfig,
                                          _shortest_angle, footprint_cost)
@@ -60,7 +60,7 @@ class NavConfig:
     local_size: float = 10.0
     local_update_frequency: float = 20.0
     global_update_frequency: float = 10.0
-    global_margin: float = 2.0
+    global_margin: float = 1.0
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     planner: TrajectoryPlannerConfig = field(default_factory=TrajectoryPlannerConfig)
     # rotate_recovery reads these once, from the TrajectoryPlannerROS namespace at start-up
@@ -97,7 +97,7 @@ class RotateRecovery:
             left = abs(_shortest_angle(cur, self.start))
         lc = st.local
         sim = 0.0
-        near = np.zeros((1, 1), dtype=np.int32)
+        near = np.zeros((2, 1, 1), dtype=np.int32)
         while sim < left:
             if footprint_cost(lc.costs, lc.ox, lc.oy, lc.res, st.padded, float(pose[0]), float(pose[1]), cur + sim,
                               near, 0) < 0:
@@ -143,6 +143,7 @@ class NavigationStack:
         gnx = int(math.ceil((xmax + m - gx0) / res))
         gny = int(math.ceil((ymax + m - gy0) / res))
         self.global_ = Costmap2D(gnx, gny, (gx0, gy0), CostmapConfig(**vars(cfg.costmap)), self.padded, rolling=False)
+        self.navfn = NavfnPlanner()
         self.params = PlannerParams()
         self.tp = TrajectoryPlanner(cfg.planner, self.padded, self.params)
         self.theta = space.default.copy()
@@ -237,7 +238,7 @@ class NavigationStack:
             plan = self._plan_cache  # same costs, same robot cell: navfn would return the same plan (exact)
         else:
             t0 = time.perf_counter()
-            plan = navfn_plan(g.costs, (g.ox, g.oy), g.res, (float(pose[0]), float(pose[1])), self.goal)
+            plan = self.navfn.plan(g, (float(pose[0]), float(pose[1])), self.goal)
             self._plan_key, self._plan_cache = key, plan
             self.timing["navfn"] += time.perf_counter() - t0
             self.calls["navfn"] += 1

@@ -221,25 +221,30 @@ def _calc_path(pot, nx, ny, start, goal_x, goal_y, cycles):
 
 
 def navfn_plan(costs: np.ndarray, origin: tuple[float, float], res: float, start: tuple[float, float],
-               goal: tuple[float, float], allow_unknown: bool = True) -> np.ndarray | None:
+               goal: tuple[float, float], allow_unknown: bool = True, navfn_costs: np.ndarray | None = None
+               ) -> np.ndarray | None:
     """A plan (k, 2) in world coordinates from `start` (robot) to `goal`, or None if navfn fails.
 
-    costs is a costmap [mx, my]; the robot's own cell is treated as free (NavfnROS clearRobotCell)."""
+    costs is a costmap [mx, my]; the robot's own cell is treated as free (NavfnROS clearRobotCell).
+    `navfn_costs` may pass the translated costs of this costmap (`_navfn_costs(costs)`) to skip the translation
+    when the costmap did not change since the last plan; it is restored before returning."""
     nx, ny = costs.shape
     ox, oy = origin
     smx, smy = int((start[0] - ox) / res), int((start[1] - oy) / res)
     gmx, gmy = int((goal[0] - ox) / res), int((goal[1] - oy) / res)
     if not (0 <= smx < nx and 0 <= smy < ny and 0 <= gmx < nx and 0 <= gmy < ny):
         return None
-    cm = costs
-    if cm[smx, smy] != 0:
-        cm = costs.copy()
-        cm[smx, smy] = 0
-    cost = _navfn_costs(cm, allow_unknown)
+    cost = _navfn_costs(costs, allow_unknown) if navfn_costs is None else navfn_costs
     source = smy * nx + smx
     target = gmy * nx + gmx
+    saved = cost[source]
+    if 0 < smx < nx - 1 and 0 < smy < ny - 1:
+        cost[source] = COST_NEUTRAL  # the robot cell, cleared to FREE_SPACE, translates to COST_NEUTRAL
     cycles = max(nx * ny // 20, nx + ny)
-    pot, reached = _propagate(cost, nx, ny, source, target, cycles)
+    try:
+        pot, reached = _propagate(cost, nx, ny, source, target, cycles)
+    finally:
+        cost[source] = saved
     if not reached:
         return None
     cells = _calc_path(pot, nx, ny, target, float(smx), float(smy), nx * ny // 2)
@@ -251,3 +256,19 @@ def navfn_plan(costs: np.ndarray, origin: tuple[float, float], res: float, start
     pts[:-1, 1] = oy + cells[::-1, 1] * res
     pts[-1] = goal
     return pts
+
+
+class NavfnPlanner:
+    """navfn bound to one costmap; keeps the translated costs while the costmap's version is unchanged."""
+
+    def __init__(self, allow_unknown: bool = True):
+        self.allow_unknown = allow_unknown
+        self._version: int | None = None
+        self._costs: np.ndarray | None = None
+
+    def plan(self, costmap, start: tuple[float, float], goal: tuple[float, float]) -> np.ndarray | None:
+        if self._version != costmap.version or self._costs is None:
+            self._costs = _navfn_costs(costmap.costs, self.allow_unknown)
+            self._version = costmap.version
+        return navfn_plan(costmap.costs, (costmap.ox, costmap.oy), costmap.res, start, goal, self.allow_unknown,
+                          self._costs)

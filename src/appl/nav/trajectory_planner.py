@@ -175,16 +175,21 @@ def map_grid(costs, px, py, ox, oy, res, within_robot, local_goal_only, dist, qx
 
 
 @nb.njit(cache=True)
-def nonfree_sat(costs):
-    """Summed-area table of (cost > 0), shape (nx+1, ny+1): O(1) "is any cell in this box non-free"."""
+def cost_sats(costs):
+    """Summed-area tables, shape (2, nx+1, ny+1), of (cost > 0) and (cost == 254): O(1) box queries."""
     nx, ny = costs.shape
-    sat = np.zeros((nx + 1, ny + 1), dtype=np.int32)
+    sat = np.zeros((2, nx + 1, ny + 1), dtype=np.int32)
     for i in range(nx):
         row = 0
+        rowl = 0
         for j in range(ny):
-            if costs[i, j] > 0:
+            c = costs[i, j]
+            if c > 0:
                 row += 1
-            sat[i + 1, j + 1] = sat[i, j + 1] + row
+            if c == 254:
+                rowl += 1
+            sat[0, i + 1, j + 1] = sat[0, i, j + 1] + row
+            sat[1, i + 1, j + 1] = sat[1, i, j + 1] + rowl
     return sat
 
 
@@ -233,8 +238,13 @@ def _line_cost(costs, x0, y0, x1, y1):
 
 
 @nb.njit(cache=True)
-def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k):
-    """CostmapModel::footprintCost of the polygon `fp` (robot frame) at pose (x, y, th)."""
+def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k, occ_floor=0.0):
+    """CostmapModel::footprintCost of the polygon `fp` (robot frame) at pose (x, y, th).
+
+    near: (2, nx+1, ny+1) summed-area tables of non-free and lethal cells (see `cost_sats`), near_k the
+    half-width in cells of a box that contains every perimeter cell (0 disables the shortcuts). When the box
+    is free the cost is 0; when it holds no lethal cell and the caller's running maximum `occ_floor` is
+    already 253, the perimeter cannot change that maximum and `occ_floor` is returned. Both are exact."""
     nx, ny = costs.shape
     if x < ox or y < oy:
         return -3.0
@@ -248,8 +258,10 @@ def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k):
         x1 = cmx + near_k + 1
         y0 = cmy - near_k
         y1 = cmy + near_k + 1
-        if near[x1, y1] - near[x0, y1] - near[x1, y0] + near[x0, y0] == 0:
+        if near[0, x1, y1] - near[0, x0, y1] - near[0, x1, y0] + near[0, x0, y0] == 0:
             return 0.0
+        if occ_floor >= 253.0 and near[1, x1, y1] - near[1, x0, y1] - near[1, x1, y0] + near[1, x0, y0] == 0:
+            return occ_floor
     c = math.cos(th)
     s = math.sin(th)
     n = fp.shape[0]
@@ -314,7 +326,7 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
         my = int((yi - oy) / res)
         if mx >= nx or my >= ny:
             return -1.0
-        fc = footprint_cost(costs, ox, oy, res, fp, xi, yi, thi, near, near_k)
+        fc = footprint_cost(costs, ox, oy, res, fp, xi, yi, thi, near, near_k, occ)
         if fc < 0:
             return -1.0
         cc = float(costs[mx, my])
@@ -569,10 +581,10 @@ class TrajectoryPlanner:
         self.last_goal_field = gdist
         if cfg.exact_pruning:
             k = int(math.ceil(self._circ / res)) + 1
-            near = nonfree_sat(costs)
+            near = cost_sats(costs)
         else:
             k = 0
-            near = np.zeros((1, 1), dtype=np.int32)
+            near = np.zeros((2, 1, 1), dtype=np.int32)
         scale = res if cfg.meter_scoring_effective else 1.0
         fgx, fgy = float(plan[-1, 0]), float(plan[-1, 1])
         cost, v, w = create_trajectories(
@@ -596,7 +608,7 @@ class TrajectoryPlanner:
         scale = res if cfg.meter_scoring_effective else 1.0
         end = np.empty(3)
         c = rollout(costmap.costs, self.last_path_field, self.last_goal_field, costmap.ox, costmap.oy, res,
-                    self.footprint, np.zeros((1, 1), dtype=np.int32), 0, float(pose[0]), float(pose[1]),
+                    self.footprint, np.zeros((2, 1, 1), dtype=np.int32), 0, float(pose[0]), float(pose[1]),
                     float(pose[2]), float(vel[0]), float(vel[1]), float(v), float(w), cfg.acc_lim_x,
                     cfg.acc_lim_theta, cfg.sim_time, cfg.sim_granularity, cfg.angular_sim_granularity,
                     p.pdist_scale * scale, p.gdist_scale * scale, p.occdist_scale, np.inf, end)

@@ -1,0 +1,148 @@
+"""Evaluation protocols: which worlds, which start/goal, when a trial ends, and how a trial is scored.
+
+Each protocol is taken from the papers or the benchmark code (sources in the descriptions):
+
+* barn-challenge: the BARN Challenge harness (the-barn-challenge run.py): 100 s timeout, success within 1 m of
+  the goal, any contact ends the trial, score = success * OT / clip(AT, 2 OT, 8 OT), OT = reference path / 2 m/s.
+* applr-paper: the seed paper, Sec. 7 (APPLR): traversal time with a 50 s limit; a failed trial counts 50 + 20 s;
+  40 trials per world. Success is the APPLR code's finish line y > 10 m (Daffan/APPLR wrappers, the paper's era;
+  appl_reference Part B 1.3), not a radius around the APPLR goal: that goal lies 5 m beyond the last path cell
+  (y = 14.5) as a direction for the planner, and the line y = 10 is just past the obstacle grid (ends at y = 9.5).
+* physical-course: the seed paper, Sec. 5 (APPLI physical runs): five trials on a course; a robot that gets stuck
+  counts 200 s. Here the time limit is 200 s and a failure counts exactly 200 s (penalty 0 s on top).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from appl.episode.runner import EpisodeConfig
+
+START_GOALS = ("challenge", "applr")
+OUTCOMES = ("success", "collision", "timeout")
+
+
+class EvalError(ValueError):
+    """Bad input to the evaluation harness. The message names the problem and the fix."""
+
+
+@dataclass(frozen=True)
+class Protocol:
+    name: str
+    worlds: str  # default world spec
+    start_goal: str = "challenge"  # "challenge": the worlds' own start/goal (BARN Challenge); "applr": APPLR's
+    time_limit: float = 100.0
+    goal_radius: float = 1.0
+    success_y: float | None = None  # success when the robot's y passes this line (APPLR); else the goal radius
+    failure_penalty: float | None = None  # failed trial time = time_limit + penalty; None: the raw time
+    trials: int = 1
+    seed: int = 0
+    policy_period: float = 1.0  # s between parameter decisions (released APPLR code: 1 s)
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name or not isinstance(self.name, str):
+            raise EvalError("a protocol needs a non-empty name")
+        if self.start_goal not in START_GOALS:
+            raise EvalError(f"protocol {self.name!r}: start_goal must be one of {START_GOALS}, got {self.start_goal!r}")
+        for field_name in ("time_limit", "goal_radius", "policy_period"):
+            v = getattr(self, field_name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise EvalError(f"protocol {self.name!r}: {field_name} must be a positive number, got {v!r}")
+        if self.failure_penalty is not None and not (math.isfinite(self.failure_penalty) and self.failure_penalty >= 0):
+            raise EvalError(f"protocol {self.name!r}: failure_penalty must be >= 0 or None, got {self.failure_penalty!r}")
+        if self.success_y is not None and not math.isfinite(self.success_y):
+            raise EvalError(f"protocol {self.name!r}: success_y must be a finite number or None")
+        if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 1:
+            raise EvalError(f"protocol {self.name!r}: trials must be an integer >= 1, got {self.trials!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise EvalError(f"protocol {self.name!r}: seed must be an integer, got {self.seed!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Protocol:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise EvalError(f"protocol record has unknown fields {sorted(unknown)}; it was written by another version")
+        return cls(**data)
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    p.name: p
+    for p in (
+        Protocol(
+            "barn-challenge", "barn:all", "challenge", time_limit=100.0, goal_radius=1.0, trials=1,
+            description="BARN Challenge: start (-2.25, 3) in the enclosure, goal 10 m ahead, success within 1 m, "
+                        "collision ends the trial, 100 s timeout; score = success * OT / clip(AT, 2 OT, 8 OT)"),
+        Protocol(
+            "applr-paper", "barn:all@applr", "applr", time_limit=50.0, goal_radius=1.0, success_y=10.0,
+            failure_penalty=20.0, trials=40,
+            description="APPLR paper (seed Sec. 7): APPLR start/goal, success past y = 10 m, 50 s limit, a failed "
+                        "trial counts 50 + 20 s, 40 trials per world (use --trials for a quicker look)"),
+        Protocol(
+            "physical-course", "course:appld", "challenge", time_limit=200.0, goal_radius=1.0,
+            failure_penalty=0.0, trials=5,
+            description="physical course (seed Sec. 5): five trials on a hand-built course, a failed trial "
+                        "(stuck, collision) counts 200 s"),
+    )
+}
+
+
+def get_protocol(name: str) -> Protocol:
+    try:
+        return PROTOCOLS[name]
+    except KeyError:
+        raise EvalError(f"unknown protocol {name!r}; known protocols: {', '.join(PROTOCOLS)}") from None
+
+
+def list_protocols() -> str:
+    """Help text: one protocol per line with its description."""
+    width = max(len(n) for n in PROTOCOLS)
+    return "\n".join(f"  {p.name:<{width}}  {p.description} [worlds {p.worlds}]" for p in PROTOCOLS.values())
+
+
+def episode_config(protocol: Protocol) -> EpisodeConfig:
+    return EpisodeConfig(time_limit=float(protocol.time_limit), goal_radius=float(protocol.goal_radius),
+                         success_y=None if protocol.success_y is None else float(protocol.success_y),
+                         policy_period=float(protocol.policy_period))
+
+
+def worlds_for(protocol: Protocol, spec: str | None = None) -> str:
+    """The world spec to evaluate: `spec` (or the protocol's), with the protocol's start/goal applied to BARN and
+    generated worlds. An explicit, different @mode in `spec` is an error: the success rule depends on it."""
+    spec = (spec or protocol.worlds).strip()
+    prefix = spec.partition(":")[0].strip().lower()
+    if prefix not in ("barn", "gen"):
+        return spec
+    body, at, mode = spec.partition("@")
+    mode = mode.strip().lower()
+    if at and mode != protocol.start_goal:
+        raise EvalError(f"world spec {spec!r} asks for the @{mode} start/goal but protocol {protocol.name!r} uses "
+                        f"@{protocol.start_goal}; drop the @ suffix or choose a protocol with that start/goal")
+    return f"{body.strip()}@{protocol.start_goal}" if protocol.start_goal != "challenge" else body.strip()
+
+
+def trial_time(row: dict[str, Any], protocol: Protocol) -> float:
+    """Traversal time with the protocol's failure rule: a success counts its time; a failure counts
+    time_limit + failure_penalty, or its raw time when the protocol has no penalty."""
+    outcome = row["outcome"]
+    if outcome not in OUTCOMES:
+        raise EvalError(f"unknown outcome {outcome!r}; expected one of {OUTCOMES}")
+    if outcome == "success" or protocol.failure_penalty is None:
+        return float(row["time"])
+    return float(protocol.time_limit) + float(protocol.failure_penalty)
+
+
+def barn_score(success: bool, actual_time: float, optimal_time: float) -> float:
+    """BARN Challenge per-trial score: success * OT / clip(AT, 2 OT, 8 OT) (at most 0.5)."""
+    if not (optimal_time > 0 and math.isfinite(optimal_time)):
+        raise EvalError(f"the optimal time must be a positive number, got {optimal_time!r}")
+    if not success:
+        return 0.0
+    return float(optimal_time / min(max(actual_time, 2.0 * optimal_time), 8.0 * optimal_time))
