@@ -10,8 +10,13 @@ from hypothesis import strategies as st
 from appl.nav.costmap import Costmap2D, CostmapConfig, cell_distance, inflation_kernel, pad_footprint, polygon_radii
 from appl.nav.navfn import navfn_plan
 from appl.nav.params import APPL_SPACE
-from appl.nav.trajectory_planner import (PlannerParams, TrajectoryPlanner, TrajectoryPlannerConfig, footprint_cost,
-                                         map_grid)
+from appl.nav.trajectory_planner import (
+    PlannerParams,
+    TrajectoryPlanner,
+    TrajectoryPlannerConfig,
+    footprint_cost,
+    map_grid,
+)
 
 JACKAL_FP = np.array([[-0.21, -0.165], [-0.21, 0.165], [0.21, 0.165], [0.21, -0.165]])
 PADDED = pad_footprint(JACKAL_FP, 0.1)

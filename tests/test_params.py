@@ -9,7 +9,15 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from appl.nav.params import APPL_SPACE, JACKAL_DEFAULTS, Param, ParamClipWarning, ParamError, ParamSpace, load_param_file
+from appl.nav.params import (
+    APPL_SPACE,
+    JACKAL_DEFAULTS,
+    Param,
+    ParamClipWarning,
+    ParamError,
+    ParamSpace,
+    load_param_file,
+)
 
 
 def test_defaults_and_bounds():
@@ -56,7 +64,8 @@ def test_denormalize_is_always_inside_theta(action):
 def test_normalize_round_trip():
     t = APPL_SPACE.default
     assert np.allclose(APPL_SPACE.denormalize(APPL_SPACE.normalize(t)), t)
-    assert np.allclose(APPL_SPACE.normalize(APPL_SPACE.low), -1) and np.allclose(APPL_SPACE.normalize(APPL_SPACE.high), 1)
+    assert np.allclose(APPL_SPACE.normalize(APPL_SPACE.low), -1)
+    assert np.allclose(APPL_SPACE.normalize(APPL_SPACE.high), 1)
 
 
 def test_ros_yaml_export_and_reload(tmp_path):

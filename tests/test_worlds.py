@@ -104,7 +104,8 @@ def test_barn_enclosure_exact_positions(barn_root: Path) -> None:
     back = world.circles[np.abs(world.circles[:, 1] - 0.075) < 1e-9]
     assert len(back) == 30 and np.allclose(np.sort(back[:, 0]), -4.425 + 0.15 * np.arange(30), atol=1e-9)
     for x in (-0.075, -4.425):
-        side = world.circles[(np.abs(world.circles[:, 0] - x) < 1e-9) & (world.circles[:, 1] > 0.1) & (world.circles[:, 1] < 5.1)]
+        c = world.circles
+        side = c[(np.abs(c[:, 0] - x) < 1e-9) & (c[:, 1] > 0.1) & (c[:, 1] < 5.1)]
         assert len(side) == 33 and np.allclose(np.sort(side[:, 1]), 0.225 + 0.15 * np.arange(33), atol=1e-9)
     assert has_circle(world, -0.075, 5.025) and has_circle(world, -4.425, 0.225)
     assert len(world.segments) == 0

@@ -69,7 +69,8 @@ def draw_run(ax, world: World, log: dict, costmap=None, plan: np.ndarray | None 
         marks = np.searchsorted(t, np.arange(0.0, t[-1] + 1e-9, every))
         for i in np.unique(np.minimum(marks, len(t) - 1)):
             c, s = np.cos(log["yaw"][i]), np.sin(log["yaw"][i])
-            pts = np.c_[x[i] + c * footprint[:, 0] - s * footprint[:, 1], y[i] + s * footprint[:, 0] + c * footprint[:, 1]]
+            pts = np.c_[x[i] + c * footprint[:, 0] - s * footprint[:, 1],
+                        y[i] + s * footprint[:, 0] + c * footprint[:, 1]]
             ax.add_patch(Polygon(pts, closed=True, fill=False, ec="tab:blue", lw=0.6, alpha=0.7))
     if plan is not None and len(plan):
         ax.plot(plan[:, 0], plan[:, 1], "--", color="tab:green", lw=1, label="last global plan")

@@ -30,8 +30,13 @@ import numpy as np
 from appl.nav.costmap import Costmap2D, CostmapConfig, pad_footprint
 from appl.nav.navfn import NavfnPlanner
 from appl.nav.params import APPL_SPACE, ParamSpace
-from appl.nav.trajectory_planner import (PlannerParams, TrajectoryPlanner, TrajectoryPlannerConfig,
-                                         _shortest_angle, footprint_cost)
+from appl.nav.trajectory_planner import (
+    PlannerParams,
+    TrajectoryPlanner,
+    TrajectoryPlannerConfig,
+    _shortest_angle,
+    footprint_cost,
+)
 
 
 class State(Enum):
@@ -251,7 +256,8 @@ class NavigationStack:
                 self.state = State.CONTROLLING
         else:
             self.n_plan_failures += 1
-            if self.state == State.PLANNING and self.run_planner and t > self.last_valid_plan + self.cfg.planner_patience:
+            patience_over = t > self.last_valid_plan + self.cfg.planner_patience
+            if self.state == State.PLANNING and self.run_planner and patience_over:
                 self.state = State.CLEARING
                 self.run_planner = False
                 self.recovery_trigger = "PLANNING_R"

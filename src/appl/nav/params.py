@@ -40,7 +40,8 @@ class Param:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low <= self.high):
-            raise ParamError(f"parameter {self.name!r}: bounds must be finite with low <= high (got {self.low}, {self.high})")
+            raise ParamError(f"parameter {self.name!r}: bounds must be finite with low <= high "
+                             f"(got {self.low}, {self.high})")
         if not self.low <= self.default <= self.high:
             raise ParamError(f"parameter {self.name!r}: default {self.default} is outside [{self.low}, {self.high}]")
 

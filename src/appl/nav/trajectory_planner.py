@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+
 from appl.nav.costmap import polygon_cells
 
 PRUNED = -9.0
@@ -537,7 +538,7 @@ class TrajectoryPlanner:
         if self.plan is None or len(self.plan) == 0:
             return False, 0.0, 0.0
         cfg = self.cfg
-        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+        x, y = float(pose[0]), float(pose[1])
         half = max(costmap.nx, costmap.ny) * costmap.res / 2.0
         transformed, self.plan = transform_and_prune(self.plan, x, y, half, cfg.prune_plan)
         if len(transformed) == 0:
@@ -569,7 +570,8 @@ class TrajectoryPlanner:
         fy = y + s * self.footprint[:, 0] + c * self.footprint[:, 1]
         if self._buf is None or self._buf[0].shape != costs.shape:
             self._buf = (np.empty(costs.shape, np.int32), np.empty(costs.shape, np.int32),
-                         np.empty(costs.size, np.int32), np.empty(costs.size, np.int32), np.zeros(costs.shape, np.bool_))
+                         np.empty(costs.size, np.int32), np.empty(costs.size, np.int32),
+                         np.zeros(costs.shape, np.bool_))
         pdist, gdist, qx, qy, within = self._buf
         cells = polygon_cells(fx, fy, costmap.ox, costmap.oy, res, costmap.nx, costmap.ny, True)
         within[:, :] = False

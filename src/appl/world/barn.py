@@ -103,7 +103,8 @@ def find_barn_root(root: str | Path | None = None) -> Path:
     elif os.environ.get("APPL_BARN_DIR"):
         candidates = [Path(os.environ["APPL_BARN_DIR"])]
     else:
-        candidates = [Path(__file__).resolve().parents[3] / ".." / "shared" / "barn", Path.cwd() / ".." / "shared" / "barn"]
+        candidates = [Path(__file__).resolve().parents[3] / ".." / "shared" / "barn",
+                      Path.cwd() / ".." / "shared" / "barn"]
     for cand in candidates:
         if (cand / "grid_files").is_dir():
             return cand.resolve()

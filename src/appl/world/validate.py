@@ -44,7 +44,8 @@ def _stamp_circles(occ: np.ndarray, circles: np.ndarray, x0: float, y0: float, r
     if not len(circles):
         return
     # The cell holding the centre is always marked, so circles smaller than a cell still block.
-    _mark(occ, np.floor((circles[:, 0] - x0) / res).astype(np.int64), np.floor((circles[:, 1] - y0) / res).astype(np.int64))
+    _mark(occ, np.floor((circles[:, 0] - x0) / res).astype(np.int64),
+          np.floor((circles[:, 1] - y0) / res).astype(np.int64))
     reach = np.ceil(circles[:, 2] / res).astype(np.int64) + 1
     for k in np.unique(reach):
         group = circles[reach == k]

@@ -63,8 +63,9 @@ class World:
         xs = [self.start.x, self.goal[0]]
         ys = [self.start.y, self.goal[1]]
         if len(self.circles):
-            xs += [float((self.circles[:, 0] - self.circles[:, 2]).min()), float((self.circles[:, 0] + self.circles[:, 2]).max())]
-            ys += [float((self.circles[:, 1] - self.circles[:, 2]).min()), float((self.circles[:, 1] + self.circles[:, 2]).max())]
+            c = self.circles
+            xs += [float((c[:, 0] - c[:, 2]).min()), float((c[:, 0] + c[:, 2]).max())]
+            ys += [float((c[:, 1] - c[:, 2]).min()), float((c[:, 1] + c[:, 2]).max())]
         if len(self.segments):
             xs += [float(self.segments[:, [0, 2]].min()), float(self.segments[:, [0, 2]].max())]
             ys += [float(self.segments[:, [1, 3]].min()), float(self.segments[:, [1, 3]].max())]
@@ -78,4 +79,5 @@ class World:
         b = self.bounds
         return (f"{self.name}: {len(self.circles)} circles, {len(self.segments)} segments, "
                 f"start ({self.start.x:.2f}, {self.start.y:.2f}, {self.start.yaw:.2f}), "
-                f"goal ({self.goal[0]:.2f}, {self.goal[1]:.2f}), bounds x[{b[0]:.1f}, {b[2]:.1f}] y[{b[1]:.1f}, {b[3]:.1f}]")
+                f"goal ({self.goal[0]:.2f}, {self.goal[1]:.2f}), "
+                f"bounds x[{b[0]:.1f}, {b[2]:.1f}] y[{b[1]:.1f}, {b[3]:.1f}]")
