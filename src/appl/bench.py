@@ -36,10 +36,13 @@ def bench_worlds(quick: bool, barn_root=None) -> list[World]:
         return [generate_world(s) for s in range(len(ids))]
 
 
-def stack_rtf(worlds: list[World], theta: np.ndarray, sim_seconds: float, seed: int = 0) -> dict:
+def stack_rtf(worlds: list[World], theta: np.ndarray, sim_seconds: float, seed: int = 0,
+              planner_frequency: float | None = None) -> dict:
     """Full-stack real-time factor per world (episodes capped at `sim_seconds`)."""
     rtfs, walls, comp = [], [], {}
     cfg = EpisodeConfig(time_limit=sim_seconds)
+    if planner_frequency is not None:
+        cfg.nav.planner_frequency = planner_frequency
     for i, w in enumerate(worlds):
         geom = Geometry(w)
         run_episode(w, FixedPolicy(theta), seed=seed + i, config=EpisodeConfig(time_limit=0.5), geometry=geom)
@@ -88,6 +91,9 @@ def run_bench(quick: bool = False, barn_root=None, peer: bool = True) -> dict:
     big = stack_rtf(worlds[:1] if quick else worlds[:3], largest, sim_s)
     out["largest_samples"] = big
     print(f"real-time factor (vx_samples 20, vtheta_samples 60, 1 core): {big['rtf']:.0f}x")
+    slow = stack_rtf(worlds[:1] if quick else worlds[:3], APPL_SPACE.default, sim_s, planner_frequency=5.0)
+    out["planner_5hz"] = slow
+    print(f"real-time factor (Jackal defaults but navfn at 5 Hz instead of 20, a named option): {slow['rtf']:.0f}x")
     for k in ("local_planner", "navfn", "local_costmap", "global_costmap", "laser"):
         if k in d["us_per_call"]:
             extra = f" (largest samples: {big['us_per_call'][k]:.0f} us)" if k == "local_planner" else ""

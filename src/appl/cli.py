@@ -6,6 +6,7 @@
   appl run WORLD                run one world, save its picture and its log
   appl params show|export       the parameter space Theta, or a parameter set as a ROS YAML
   appl bench [--quick]          speed figures of the simulator and the navigation stack
+  appl evaluate|report|compare  evaluation harness: policies x worlds x trials, statistics, reports
 """
 
 from __future__ import annotations
@@ -91,8 +92,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     name = world.name.replace(":", "_").replace("/", "_")
     png = render_run(out / f"{name}_seed{args.seed}.png", world, res, res.stack.global_, res.stack.plan,
                      res.stack.padded, space.names)
-    log = {k: v for k, v in res.log.items()}
-    np.savez_compressed(out / f"{name}_seed{args.seed}_log.npz", **log)
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=out)
+    os.close(fd)
+    np.savez_compressed(tmp, **res.log)
+    os.replace(tmp, out / f"{name}_seed{args.seed}_log.npz")
     write_json_atomic(out / f"{name}_seed{args.seed}.json",
                       {"result": res.summary(), "recoveries": res.recovery_log, "params": space.as_dict(theta),
                        **run_record(cfg, {"seed": args.seed})})
@@ -190,6 +196,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-peer", action="store_true", help="skip the ir-sim comparison")
     common(b)
     b.set_defaults(func=cmd_bench)
+
+    from appl.eval.cli_eval import add_eval_commands
+
+    add_eval_commands(sub)
     return p
 
 
@@ -199,9 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    from appl.eval.protocols import EvalError
+
     try:
         return int(args.func(args) or 0)
-    except (CliError, WorldError, ParamError) as exc:
+    except (CliError, WorldError, ParamError, EvalError) as exc:
         print(f"appl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

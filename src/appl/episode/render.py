@@ -86,7 +86,8 @@ def render_run(path: str | Path, world: World, result, costmap=None, plan=None, 
     """PNG of a run: the map and trajectory, plus the parameter profile when the parameters changed."""
     log = result.log
     theta = log.get("theta")
-    with_profile = theta is not None and len(theta) > 1 and param_names is not None
+    with_profile = (theta is not None and len(theta) > 1 and param_names is not None
+                    and bool(np.any(theta != theta[0])))  # a fixed parameter set has no profile to show
     b = world.bounds
     aspect = (b[3] - b[1] + 1) / (b[2] - b[0] + 1)
     h = min(12.0, max(5.0, 4.0 * aspect))

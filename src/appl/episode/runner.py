@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from appl.nav.move_base import NavConfig, NavigationStack
+from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.base import FixedPolicy, MetaObservation, ParameterPolicy
 from appl.robot.geometry import Geometry
 from appl.robot.jackal import Jackal, JackalConfig, RobotState
@@ -80,103 +81,167 @@ def local_goal_angle(plan: np.ndarray | None, pose: np.ndarray, goal: tuple[floa
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def run_episode(world: World, policy: ParameterPolicy | None = None, seed: int = 0,
-                config: EpisodeConfig | None = None, geometry: Geometry | None = None) -> EpisodeResult:
-    cfg = config or EpisodeConfig()
-    policy = policy or FixedPolicy()
-    rng = np.random.default_rng(seed)
-    wall0 = time.perf_counter()
-    geometry = geometry or Geometry(world)
-    sx = world.start.x + rng.normal(0.0, cfg.start_jitter_xy) if cfg.start_jitter_xy > 0 else world.start.x
-    sy = world.start.y + rng.normal(0.0, cfg.start_jitter_xy) if cfg.start_jitter_xy > 0 else world.start.y
-    syaw = world.start.yaw + (rng.normal(0.0, cfg.start_jitter_yaw) if cfg.start_jitter_yaw > 0 else 0.0)
-    robot = Jackal(cfg.jackal, RobotState(sx, sy, syaw), rng)
-    laser = Laser(cfg.laser, geometry, rng)
-    goal_dir = math.atan2(world.goal[1] - sy, world.goal[0] - sx)
-    nav = NavigationStack(world.bounds, world.goal, goal_dir, policy.space.default, cfg.nav, policy.space)
-    policy.reset()
-    hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
-    ctrl_dt = 1.0 / cfg.nav.controller_frequency
-    steps_per_ctrl = max(1, int(round(ctrl_dt / cfg.jackal.dt)))
-    angles = cfg.laser.angles
-    n_ticks_max = int(math.ceil(cfg.time_limit / ctrl_dt)) + 1
-    logs: dict[str, list] = {k: [] for k in ("t", "x", "y", "yaw", "v", "w", "cmd_v", "cmd_w", "state")}
-    theta_log: list[np.ndarray] = []
-    theta_t: list[float] = []
-    scans: list[np.ndarray] = []
-    outcome = "timeout"
-    next_policy = 0.0
-    theta = nav.theta.copy()
-    path_length = 0.0
-    t_end = cfg.time_limit
-    cmd = (0.0, 0.0)
-    state_code = {"PLANNING": 0, "CONTROLLING": 1, "CLEARING": 2}
-    for tick in range(n_ticks_max):
-        t = tick * ctrl_dt
+class Simulation:
+    """One trial in progress: world -> laser -> navigation stack -> robot, advanced one controller tick at a time.
+
+    `sense()` takes the laser scan of the current tick, `observe()` builds the policy's meta-observation from it,
+    `set_params()` reconfigures the stack, `tick()` runs costmaps + move_base + 50 ms of physics. Both the
+    episode runner and the Gymnasium meta-environment drive this one loop."""
+
+    STATE_CODE = {"PLANNING": 0, "CONTROLLING": 1, "CLEARING": 2}
+
+    def __init__(self, world: World, seed: int = 0, config: EpisodeConfig | None = None,
+                 space: ParamSpace = APPL_SPACE, geometry: Geometry | None = None):
+        self.cfg = cfg = config or EpisodeConfig()
+        self.world = world
+        self.seed = seed
+        self.space = space
+        self.rng = rng = np.random.default_rng(seed)
+        self.wall0 = time.perf_counter()
+        self.geometry = geometry or Geometry(world)
+        sx = world.start.x + rng.normal(0.0, cfg.start_jitter_xy) if cfg.start_jitter_xy > 0 else world.start.x
+        sy = world.start.y + rng.normal(0.0, cfg.start_jitter_xy) if cfg.start_jitter_xy > 0 else world.start.y
+        syaw = world.start.yaw + (rng.normal(0.0, cfg.start_jitter_yaw) if cfg.start_jitter_yaw > 0 else 0.0)
+        self.robot = Jackal(cfg.jackal, RobotState(sx, sy, syaw), rng)
+        self.laser = Laser(cfg.laser, self.geometry, rng)
+        goal_dir = math.atan2(world.goal[1] - sy, world.goal[0] - sx)
+        self.nav = NavigationStack(world.bounds, world.goal, goal_dir, space.default, cfg.nav, space)
+        self.ctrl_dt = 1.0 / cfg.nav.controller_frequency
+        self.steps_per_ctrl = max(1, int(round(self.ctrl_dt / cfg.jackal.dt)))
+        self.angles = cfg.laser.angles
+        self.tick_index = 0
+        self.outcome: str | None = None  # success | collision | timeout once done
+        self.t_end = cfg.time_limit
+        self.path_length = 0.0
+        self.cmd = (0.0, 0.0)
+        self.scan: np.ndarray | None = None
+        self.logs: dict[str, list] = {k: [] for k in ("t", "x", "y", "yaw", "v", "w", "cmd_v", "cmd_w", "state")}
+        self.theta_log: list[np.ndarray] = []
+        self.theta_t: list[float] = []
+        self.scans: list[np.ndarray] = []
+
+    @property
+    def t(self) -> float:
+        return self.tick_index * self.ctrl_dt
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.nav.theta
+
+    def pose(self) -> np.ndarray:
+        s = self.robot.state
+        return np.array([s.x, s.y, s.yaw])
+
+    def sense(self) -> np.ndarray:
+        """The laser scan of the current tick (taken once per tick)."""
+        if self.scan is None:
+            s = self.robot.state
+            t0 = time.perf_counter()
+            self.scan = self.laser.scan(s.x, s.y, s.yaw)
+            self.nav.timing["laser"] += time.perf_counter() - t0
+            self.nav.calls["laser"] += 1
+        return self.scan
+
+    def observe(self) -> MetaObservation:
+        s = self.robot.state
+        pose = self.pose()
+        angle = local_goal_angle(self.nav.plan, pose, self.world.goal, self.cfg.local_goal_lookahead)
+        return MetaObservation(self.t, self.sense(), self.angles, pose, np.array([s.v, s.w]),
+                               np.array(self.world.goal), angle, self.nav.theta.copy())
+
+    def set_params(self, theta: np.ndarray) -> np.ndarray:
+        """dynamic_reconfigure of the stack; whatever comes in is clipped into Theta."""
+        out = self.nav.set_params(theta)
+        self.theta_log.append(out.copy())
+        self.theta_t.append(self.t)
+        return out
+
+    def tick(self) -> bool:
+        """One controller tick: costmaps from the scan, move_base, then physics until the next tick. Returns done."""
+        if self.done:
+            return True
+        cfg, nav, robot, world = self.cfg, self.nav, self.robot, self.world
+        scan = self.sense()
         s = robot.state
-        pose = np.array([s.x, s.y, s.yaw])
-        t_l0 = time.perf_counter()
-        scan = laser.scan(s.x, s.y, s.yaw)
-        nav.timing["laser"] += time.perf_counter() - t_l0
-        nav.calls["laser"] += 1
-        if t + 1e-9 >= next_policy:
-            obs = MetaObservation(t, scan, angles, pose, np.array([s.v, s.w]), np.array(world.goal),
-                                  local_goal_angle(nav.plan, pose, world.goal, cfg.local_goal_lookahead), theta)
-            theta = nav.set_params(policy(obs))
-            theta_log.append(theta.copy())
-            theta_t.append(t)
-            next_policy += cfg.policy_period
+        t = self.t
+        pose = self.pose()
         ok = np.isfinite(scan)
-        ox, oy = laser.origin(s.x, s.y, s.yaw)
-        a = angles[ok] + s.yaw
+        ox, oy = self.laser.origin(s.x, s.y, s.yaw)
+        a = self.angles[ok] + s.yaw
         hits = np.empty((int(ok.sum()), 2))
         hits[:, 0] = ox + scan[ok] * np.cos(a)
         hits[:, 1] = oy + scan[ok] * np.sin(a)
         nav.update_costmaps(t, pose, (ox, oy), hits)
         out = nav.control(t, pose, (s.v, s.w))
         if out is not None:
-            cmd = out
-            robot.command(*cmd)
-        logs["t"].append(t)
-        logs["x"].append(s.x)
-        logs["y"].append(s.y)
-        logs["yaw"].append(s.yaw)
-        logs["v"].append(s.v)
-        logs["w"].append(s.w)
-        logs["cmd_v"].append(cmd[0])
-        logs["cmd_w"].append(cmd[1])
-        logs["state"].append(3 if nav.active_recovery is not None else state_code[nav.state.name])
+            self.cmd = out
+            robot.command(*out)
+        lg = self.logs
+        lg["t"].append(t)
+        lg["x"].append(s.x)
+        lg["y"].append(s.y)
+        lg["yaw"].append(s.yaw)
+        lg["v"].append(s.v)
+        lg["w"].append(s.w)
+        lg["cmd_v"].append(self.cmd[0])
+        lg["cmd_w"].append(self.cmd[1])
+        lg["state"].append(3 if nav.active_recovery is not None else self.STATE_CODE[nav.state.name])
         if cfg.record_laser:
-            scans.append(scan.astype(np.float32))
-        done = False
-        for k in range(steps_per_ctrl):
+            self.scans.append(scan.astype(np.float32))
+        hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
+        for k in range(self.steps_per_ctrl):
             px, py = s.x, s.y
             robot.step()
-            path_length += math.hypot(s.x - px, s.y - py)
+            self.path_length += math.hypot(s.x - px, s.y - py)
             tt = t + (k + 1) * cfg.jackal.dt
-            if geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.05) < 0:
-                outcome, t_end, done = "collision", tt, True
+            if self.geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.05) < 0:
+                self.outcome, self.t_end = "collision", tt
                 break
-            reached = math.hypot(s.x - world.goal[0], s.y - world.goal[1]) <= cfg.goal_radius
             if cfg.success_y is not None:
                 reached = s.y >= cfg.success_y
+            else:
+                reached = math.hypot(s.x - world.goal[0], s.y - world.goal[1]) <= cfg.goal_radius
             if reached:
-                outcome, t_end, done = "success", tt, True
+                self.outcome, self.t_end = "success", tt
                 break
             if tt >= cfg.time_limit - 1e-9:
-                outcome, t_end, done = "timeout", cfg.time_limit, True
+                self.outcome, self.t_end = "timeout", cfg.time_limit
                 break
-        if done:
-            break
-        if nav.status == "aborted" and abs(s.v) < 1e-6 and abs(s.w) < 1e-6:
+        self.tick_index += 1
+        self.scan = None
+        if not self.done and nav.status == "aborted" and abs(s.v) < 1e-6 and abs(s.w) < 1e-6:
             # move_base gave up and the robot stands still: nothing can change until the time limit
-            outcome, t_end = "timeout", cfg.time_limit
-            break
-    log = {k: np.asarray(v) for k, v in logs.items()}
-    log["theta"] = np.asarray(theta_log)
-    log["theta_t"] = np.asarray(theta_t)
-    if cfg.record_laser:
-        log["scan"] = np.asarray(scans)
-    return EpisodeResult(world.name, seed, outcome, t_end, path_length, nav.n_recoveries, nav.n_plans,
-                         nav.n_control_failures, nav.status == "aborted", time.perf_counter() - wall0, log,
-                         nav.recovery_log, nav)
+            self.outcome, self.t_end = "timeout", cfg.time_limit
+        return self.done
+
+    def result(self) -> EpisodeResult:
+        log = {k: np.asarray(v) for k, v in self.logs.items()}
+        log["theta"] = np.asarray(self.theta_log)
+        log["theta_t"] = np.asarray(self.theta_t)
+        if self.cfg.record_laser:
+            log["scan"] = np.asarray(self.scans)
+        nav = self.nav
+        return EpisodeResult(self.world.name, self.seed, self.outcome or "timeout", self.t_end, self.path_length,
+                             nav.n_recoveries, nav.n_plans, nav.n_control_failures, nav.status == "aborted",
+                             time.perf_counter() - self.wall0, log, nav.recovery_log, nav)
+
+
+def run_episode(world: World, policy: ParameterPolicy | None = None, seed: int = 0,
+                config: EpisodeConfig | None = None, geometry: Geometry | None = None) -> EpisodeResult:
+    """One trial of `policy` on `world` (Alg. 1's deployment loop): the policy is asked for theta every
+    `config.policy_period` seconds with the current meta-observation."""
+    cfg = config or EpisodeConfig()
+    policy = policy or FixedPolicy()
+    sim = Simulation(world, seed, cfg, policy.space, geometry)
+    policy.reset()
+    next_policy = 0.0
+    while not sim.done:
+        if sim.t + 1e-9 >= next_policy:
+            sim.set_params(policy(sim.observe()))
+            next_policy += cfg.policy_period
+        sim.tick()
+    return sim.result()

@@ -38,14 +38,15 @@ class PolicySpec:
     name: str
     kind: str
     data: dict[str, Any] = field(default_factory=dict, hash=False)
+    module: str | None = None  # module that registers `kind`; a worker imports it when the kind is unknown there
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "kind": self.kind, "data": self.data}
+        return {"name": self.name, "kind": self.kind, "data": self.data, "module": self.module}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> PolicySpec:
         try:
-            return cls(str(d["name"]), str(d["kind"]), dict(d.get("data") or {}))
+            return cls(str(d["name"]), str(d["kind"]), dict(d.get("data") or {}), d.get("module"))
         except (KeyError, TypeError) as exc:
             raise EvalError(f"bad policy record {d!r}: needs name, kind and data ({exc})") from None
 
@@ -90,6 +91,15 @@ def policy_kinds() -> dict[str, str]:
 
 def build_policy(spec: PolicySpec) -> ParameterPolicy:
     kind = _KINDS.get(spec.kind)
+    if kind is None and spec.module and spec.module != "__main__":
+        import importlib
+
+        try:  # a fresh worker process: importing the module registers the kind
+            importlib.import_module(spec.module)
+        except ImportError as exc:
+            raise EvalError(f"policy {spec.name!r}: cannot import {spec.module!r}, which registers kind "
+                            f"{spec.kind!r} ({exc})") from None
+        kind = _KINDS.get(spec.kind)
     if kind is None:
         raise EvalError(f"policy {spec.name!r}: unknown kind {spec.kind!r}; known kinds: {', '.join(_KINDS)} "
                         "(register new ones with appl.eval.register_policy_kind)")
@@ -206,7 +216,7 @@ def parse_policy_arg(arg: str, space: ParamSpace = APPL_SPACE) -> PolicySpec:
     if colon and kind in _KINDS:  # NAME=KIND:ARG
         if kind == "fixed":
             return PolicySpec(name, "fixed", _parse_fixed(name, karg, space))
-        return PolicySpec(name, kind, _KINDS[kind].parse(name, karg))
+        return PolicySpec(name, kind, _KINDS[kind].parse(name, karg), _KINDS[kind].builder.__module__)
     if colon and kind != "default" and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", kind) and "=" not in karg:
         raise EvalError(f"policy {name!r}: unknown policy kind {kind!r}; known kinds: {', '.join(_KINDS)} "
                         "(learned kinds are registered by their modules with register_policy_kind)")

@@ -52,8 +52,9 @@ class Protocol:
             v = getattr(self, field_name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise EvalError(f"protocol {self.name!r}: {field_name} must be a positive number, got {v!r}")
-        if self.failure_penalty is not None and not (math.isfinite(self.failure_penalty) and self.failure_penalty >= 0):
-            raise EvalError(f"protocol {self.name!r}: failure_penalty must be >= 0 or None, got {self.failure_penalty!r}")
+        pen = self.failure_penalty
+        if pen is not None and not (math.isfinite(pen) and pen >= 0):
+            raise EvalError(f"protocol {self.name!r}: failure_penalty must be >= 0 or None, got {pen!r}")
         if self.success_y is not None and not math.isfinite(self.success_y):
             raise EvalError(f"protocol {self.name!r}: success_y must be a finite number or None")
         if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 1:
@@ -103,8 +104,11 @@ def get_protocol(name: str) -> Protocol:
 
 def list_protocols() -> str:
     """Help text: one protocol per line with its description."""
+    import textwrap
+
     width = max(len(n) for n in PROTOCOLS)
-    return "\n".join(f"  {p.name:<{width}}  {p.description} [worlds {p.worlds}]" for p in PROTOCOLS.values())
+    return "\n".join(textwrap.fill(f"{p.description} [worlds {p.worlds}]", 110, initial_indent=f"  {p.name:<{width}}  ",
+                                    subsequent_indent=" " * (width + 4)) for p in PROTOCOLS.values())
 
 
 def episode_config(protocol: Protocol) -> EpisodeConfig:

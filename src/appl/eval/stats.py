@@ -36,7 +36,8 @@ def group_times(rows: Iterable[Row], metric: str = "trial_time") -> dict[str, di
     """policy -> world_index -> the metric of each trial (in trial order)."""
     out: dict[str, dict[int, list[tuple[int, float]]]] = {}
     for r in rows:
-        out.setdefault(r["policy"], {}).setdefault(int(r["world_index"]), []).append((int(r["trial"]), float(r[metric])))
+        cell = out.setdefault(r["policy"], {}).setdefault(int(r["world_index"]), [])
+        cell.append((int(r["trial"]), float(r[metric])))
     return {p: {w: [v for _, v in sorted(vals)] for w, vals in sorted(ws.items())} for p, ws in out.items()}
 
 

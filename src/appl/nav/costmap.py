@@ -82,7 +82,7 @@ def pad_footprint(polygon: np.ndarray, padding: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------------- kernels
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _shift(grid, sx, sy, fill):
     """Move content so that new[i, j] = old[i + sx, j + sy]; exposed cells get `fill`."""
     nx, ny = grid.shape
@@ -93,7 +93,7 @@ def _shift(grid, sx, sy, fill):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _bresenham_set(grid, x0, y0, x1, y1, max_len, value):
     """costmap_2d raytraceLine with a MarkCell action (includes the final cell)."""
     dx = x1 - x0
@@ -130,7 +130,7 @@ def _bresenham_set(grid, x0, y0, x1, y1, max_len, value):
         grid[x, y] = value
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _clear_and_mark(obst, ox, oy, res, sx, sy, px, py, raytrace_cells, obstacle_range):
     """Raytrace-clear every ray sensor->point (clipped to the map), then mark points within obstacle_range."""
     nx, ny = obst.shape
@@ -177,7 +177,7 @@ def _clear_and_mark(obst, ox, oy, res, sx, sy, px, py, raytrace_cells, obstacle_
         obst[int((px[k] - ox) / res), int((py[k] - oy) / res)] = 254
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _inflate(obst, master, kernel, x0, x1, y0, y1):
     """Recompute master[x0:x1, y0:y1] from lethal cells of obst within the window grown by the kernel radius."""
     nx, ny = obst.shape
@@ -196,7 +196,7 @@ def _inflate(obst, master, kernel, x0, x1, y0, y1):
                         master[a, b] = c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def polygon_cells(px, py, ox, oy, res, nx, ny, fill):
     """Cells of a polygon given in world coordinates: Bresenham outline (+ column fill if `fill`), clipped to the
     map (footprint_helper / Costmap2D::convexFillCells). Returns an (n, 2) int array."""

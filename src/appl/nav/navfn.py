@@ -22,7 +22,7 @@ PRIORITY_BUF = 10000
 INVSQRT2 = 0.707106781
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _navfn_costs(cmap, allow_unknown):
     """setCostmap (ROS mode). Input is [mx, my]; output is a flat row-major (y-major) array of nx*ny."""
     nx, ny = cmap.shape
@@ -44,7 +44,7 @@ def _navfn_costs(cmap, allow_unknown):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _propagate(cost, nx, ny, source, target, cycles):
     """navfn propNavFnDijkstra from `source` (the robot) until `target` (the goal) has a potential.
 
@@ -114,7 +114,7 @@ def _propagate(cost, nx, ny, source, target, cycles):
     return pot, reached
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _grad_cell(pot, gx, gy, n, nx, ns):
     if gx[n] + gy[n] > 0.0:
         return
@@ -147,7 +147,7 @@ def _grad_cell(pot, gx, gy, n, nx, ns):
         gy[n] = dy / norm
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _calc_path(pot, nx, ny, start, goal_x, goal_y, cycles):
     """navfn calcPath: descend from `start` (the navigation goal) to the source; returns (k, 2) float cells."""
     ns = nx * ny

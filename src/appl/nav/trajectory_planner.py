@@ -74,7 +74,7 @@ class PlannerParams:
 
 
 # ------------------------------------------------------------------------------------------ map grid (C.4)
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def densify_plan(px, py, res):
     """MapGrid::adjustPlanResolution."""
     n = px.shape[0]
@@ -100,7 +100,7 @@ def densify_plan(px, py, res):
     return np.array(outx), np.array(outy)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def map_grid(costs, px, py, ox, oy, res, within_robot, local_goal_only, dist, qx, qy):
     """Path field (every in-map plan cell of the first run seeded) or goal field (only the last one), written
     into `dist` (int32 [mx, my]). qx, qy (int32, nx*ny) are the BFS queue. A cell is "marked" once its value
@@ -175,7 +175,7 @@ def map_grid(costs, px, py, ox, oy, res, within_robot, local_goal_only, dist, qx
     return gx, gy, started
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def cost_sats(costs):
     """Summed-area tables, shape (2, nx+1, ny+1), of (cost > 0) and (cost == 254): O(1) box queries."""
     nx, ny = costs.shape
@@ -195,7 +195,7 @@ def cost_sats(costs):
 
 
 # ------------------------------------------------------------------------------------------ footprint (C.2)
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _line_cost(costs, x0, y0, x1, y1):
     """CostmapModel::lineCost over base_local_planner's LineIterator (both ends included)."""
     dx = abs(x1 - x0)
@@ -238,7 +238,7 @@ def _line_cost(costs, x0, y0, x1, y1):
     return best
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k, occ_floor=0.0):
     """CostmapModel::footprintCost of the polygon `fp` (robot frame) at pose (x, y, th).
 
@@ -290,14 +290,14 @@ def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k, occ_floor=0.0
 
 
 # ------------------------------------------------------------------------------------------ rollouts (2.5)
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _new_vel(vg, vi, a, dt):
     if vg - vi >= 0:
         return min(vg, vi + a * dt)
     return max(vg, vi - a * dt)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, sx, sth, acc_x, acc_th,
             sim_time, gran, ang_gran, w_p, w_g, w_o, bound, out_end):
     """generateTrajectory. Returns the cost (-1 footprint/off-map, -2 no path, PRUNED when it cannot beat
@@ -352,13 +352,13 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
     return w_p * pd + w_g * gd + w_o * occ
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _shortest_angle(a, b):
     d = b - a
     return math.atan2(math.sin(d), math.cos(d))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def create_trajectories(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth,
                         max_vel_x, min_vel_x, max_vel_th, min_vel_th, min_in_place, acc_x, acc_th, sim_period,
                         vx_samples, vth_samples, sim_time, gran, ang_gran, w_p, w_g, w_o, heading_lookahead,

@@ -65,7 +65,7 @@ def build_index(world: World, cell: float = 0.3, margin: float = 0.5) -> Obstacl
     return ObstacleIndex(world.circles, world.segments, origin, cell, nx, ny, c_start, c_items, s_start, s_items)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _ray_circle(ox, oy, dx, dy, cx, cy, r):
     fx = ox - cx
     fy = oy - cy
@@ -84,7 +84,7 @@ def _ray_circle(ox, oy, dx, dy, cx, cy, r):
     return np.inf
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _ray_segment(ox, oy, dx, dy, x1, y1, x2, y2):
     ex = x2 - x1
     ey = y2 - y1
@@ -100,7 +100,7 @@ def _ray_segment(ox, oy, dx, dy, x1, y1, x2, y2):
     return np.inf
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def raycast(ox, oy, angles, max_range, circles, segments, origin, cell, nx, ny, c_start, c_items, s_start, s_items,
             out):
     """Distance along each ray to the first obstacle, inf when none within max_range (DDA over buckets)."""
@@ -187,7 +187,7 @@ def raycast(ox, oy, angles, max_range, circles, segments, origin, cell, nx, ny, 
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _seg_seg_dist2(ax, ay, bx, by, cx, cy, dx, dy):
     # squared distance between segments AB and CD (0 when they cross)
     def cross(ux, uy, vx, vy):
@@ -206,7 +206,7 @@ def _seg_seg_dist2(ax, ay, bx, by, cx, cy, dx, dy):
     return best
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _pt_seg_dist2(px, py, x1, y1, x2, y2):
     ex = x2 - x1
     ey = y2 - y1
@@ -220,7 +220,7 @@ def _pt_seg_dist2(px, py, x1, y1, x2, y2):
     return qx * qx + qy * qy
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def footprint_clearance(x, y, yaw, half_l, half_w, circles, segments, origin, cell, nx, ny, c_start, c_items,
                         s_start, s_items, search):
     """Smallest distance between the rectangle (centred, half extents half_l x half_w, rotated by yaw) and any
