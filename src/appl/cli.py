@@ -136,6 +136,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from appl.learners.applr import APPLRConfig, train_applr
+
+    if args.method != "applr":
+        raise CliError(f"unknown method {args.method!r}; 'appl train' knows: applr")
+    cfg = APPLRConfig(worlds=args.worlds, total_steps=args.steps, n_envs=args.envs, period=args.period,
+                      seed=args.seed, checkpoint_every=args.checkpoint_every)
+    path = train_applr(cfg, Path(args.out), resume=not args.no_resume, barn_root=args.barn)
+    print(f"wrote {path} (evaluate it with: appl evaluate --protocol applr-paper --policy default "
+          f"--policy applr=neural:{path})")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from appl.demo import run_demo
 
@@ -196,6 +209,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-peer", action="store_true", help="skip the ir-sim comparison")
     common(b)
     b.set_defaults(func=cmd_bench)
+
+    t = sub.add_parser("train", help="learn a parameter policy (applr: TD3 in the meta-environment)")
+    t.add_argument("method", choices=["applr"])
+    t.add_argument("--worlds", default="barn:train@applr", help="training worlds (default barn:train@applr)")
+    t.add_argument("--steps", type=int, default=50_000, help="meta-steps to collect (default 50000)")
+    t.add_argument("--envs", type=int, default=0, help="parallel environments (default: all cores)")
+    t.add_argument("--period", type=float, default=2.0, help="seconds per parameter decision (seed: 2)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--checkpoint-every", type=int, default=5000, help="steps between checkpoints")
+    t.add_argument("--out", default="runs/applr", help="run folder; rerun to resume from its checkpoint")
+    t.add_argument("--no-resume", action="store_true", help="start over even if --out has a checkpoint")
+    common(t)
+    t.set_defaults(func=cmd_train)
 
     from appl.eval.cli_eval import add_eval_commands
 

@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from appl.episode.runner import EpisodeConfig, Simulation
+from appl.episode.runner import EpisodeConfig, Simulation, local_goal_angle
 from appl.nav.params import APPL_SPACE, ParamSpace
+from appl.policies.base import MetaObservation
 from appl.world.world import World
 
 
@@ -38,10 +39,21 @@ class MetaEnvConfig:
     c_c: float = 0.1
     progress_axis: str = "goal"  # "goal" (seed's general R_p) or "y" (seed's BARN simplification)
     min_range_floor: float = 0.05  # d is floored here so R_c stays finite when a beam reads ~0
+    # Extra cost of a collision (0 = the seed's reward exactly). With collisions ending the episode, the seed's
+    # -1 per step makes an early crash cheaper than a slow success; a penalty of (time limit + 20 s) / period
+    # prices a crash like the applr-paper protocol's failed trial (stuck until the limit, plus 20 s).
+    collision_penalty: float = 0.0
     time_limit: float = 50.0
     goal_radius: float = 1.0
     success_y: float | None = None
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+
+def encode_observation(obs: MetaObservation, space: ParamSpace, scan_cap: float) -> np.ndarray:
+    """The meta-state vector s_t = (x_t, theta_{t-1}) shared by the environment and deployed neural policies."""
+    scan = np.minimum(np.nan_to_num(obs.scan, nan=scan_cap, posinf=scan_cap), scan_cap) / scan_cap
+    theta = np.clip(space.normalize(obs.prev_theta), -1.0, 1.0)
+    return np.concatenate([np.clip(scan, 0.0, 1.0), [obs.local_goal_angle / np.pi], theta]).astype(np.float32)
 
 
 class MetaNavEnv(gym.Env):
@@ -80,10 +92,7 @@ class MetaNavEnv(gym.Env):
         return ep
 
     def _obs(self) -> np.ndarray:
-        o = self.sim.observe()
-        scan = np.minimum(np.nan_to_num(o.scan, posinf=self.cfg.scan_cap), self.cfg.scan_cap) / self.cfg.scan_cap
-        theta = np.clip(self.space.normalize(o.prev_theta), -1.0, 1.0)
-        return np.concatenate([scan, [o.local_goal_angle / np.pi], theta]).astype(np.float32)
+        return encode_observation(self.sim.observe(), self.space, self.cfg.scan_cap)
 
     def _info(self) -> dict:
         sim = self.sim
@@ -128,6 +137,8 @@ class MetaNavEnv(gym.Env):
         d = max(float(np.min(scan)) if np.isfinite(scan).any() else cfg.scan_cap, cfg.min_range_floor)
         r_c = -1.0 / d
         reward = cfg.c_f * r_f + cfg.c_p * r_p + cfg.c_c * r_c
+        if sim.outcome == "collision":
+            reward -= cfg.collision_penalty
         info = self._info()
         info.update(r_f=r_f, r_p=r_p, r_c=r_c)
         if sim.done:
@@ -136,14 +147,12 @@ class MetaNavEnv(gym.Env):
         return obs, float(reward), terminated, truncated, info
 
     def _terminal_obs(self, scan: np.ndarray) -> np.ndarray:
+        """The final meta-state: the scan at the end pose (the simulation has stopped ticking)."""
         sim = self.sim
-        cap = self.cfg.scan_cap
-        s = np.minimum(np.nan_to_num(scan, posinf=cap), cap) / cap
-        from appl.episode.runner import local_goal_angle
-
-        ang = local_goal_angle(sim.nav.plan, sim.pose(), sim.world.goal, self.cfg.local_goal_lookahead)
-        theta = np.clip(self.space.normalize(sim.theta), -1.0, 1.0)
-        return np.concatenate([s, [ang / np.pi], theta]).astype(np.float32)
+        angle = local_goal_angle(sim.nav.plan, sim.pose(), sim.world.goal, self.cfg.local_goal_lookahead)
+        obs = MetaObservation(sim.t_end, scan, sim.angles, sim.pose(), np.zeros(2), np.array(sim.world.goal), angle,
+                              sim.theta.copy())
+        return encode_observation(obs, self.space, self.cfg.scan_cap)
 
     def render(self):
         if self.render_mode != "rgb_array" or self.sim is None:

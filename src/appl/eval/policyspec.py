@@ -228,3 +228,18 @@ def parse_policy_arg(arg: str, space: ParamSpace = APPL_SPACE) -> PolicySpec:
 
 register_policy_kind("fixed", _build_fixed, lambda name, arg: _parse_fixed(name, arg),
                      help="a fixed parameter set: fixed:FILE[:P=V,...] or fixed:P=V,...")
+
+
+def _build_neural(spec: PolicySpec) -> ParameterPolicy:
+    from appl.policies.neural import NeuralPolicy  # torch is imported only when a neural policy is used
+
+    try:
+        pol = NeuralPolicy.load(spec.data["path"])
+    except ParamError as exc:
+        raise EvalError(str(exc)) from None
+    pol.name = spec.name
+    return pol
+
+
+register_policy_kind("neural", _build_neural,
+                     help="a learned neural parameter policy file (APPLR): neural:policy.pt")

@@ -1,0 +1,119 @@
+"""A neural parameter policy pi(s_t) -> theta_t (APPLR's actor), deployable without the RL library.
+
+File format (`torch.save` of a dict, written atomically):
+  format "appl-policy", version 1, kind "neural"; space: the ParamSpace declaration (names, bounds, integer
+  flags, defaults); obs: {"scan_cap", "beams", "local_goal_lookahead"}; arch: hidden layer sizes; state_dict of
+  the MLP (ReLU hidden layers, tanh output in [-1, 1]); meta: how it was trained (command, steps, seed, time).
+Loading a file made for another Theta is an error that names the difference.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from appl.envs.meta_env import encode_observation
+from appl.nav.params import APPL_SPACE, Param, ParamError, ParamSpace
+from appl.policies.base import MetaObservation
+
+FORMAT = "appl-policy"
+VERSION = 1
+
+
+def space_to_dict(space: ParamSpace) -> dict:
+    return {"name": space.name, "params": [
+        {"name": p.name, "low": p.low, "high": p.high, "default": p.default, "integer": p.integer,
+         "ros_namespace": p.ros_namespace, "ros_name": p.ros_name} for p in space.params]}
+
+
+def space_from_dict(d: dict) -> ParamSpace:
+    return ParamSpace(tuple(Param(**p) for p in d["params"]), name=d.get("name", "custom"))
+
+
+def mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    last = n_in
+    for h in hidden:
+        layers += [nn.Linear(last, h), nn.ReLU()]
+        last = h
+    layers += [nn.Linear(last, n_out), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+class NeuralPolicy:
+    """MLP actor over the encoded meta-state; output in [-1, 1] mapped (and clipped) into Theta."""
+
+    def __init__(self, net: nn.Module, space: ParamSpace = APPL_SPACE, scan_cap: float = 2.0, beams: int = 720,
+                 local_goal_lookahead: float = 1.0, arch: tuple[int, ...] = (256, 256), meta: dict | None = None,
+                 name: str = "neural"):
+        self.net = net.eval()
+        self.space = space
+        self.scan_cap = scan_cap
+        self.beams = beams
+        self.local_goal_lookahead = local_goal_lookahead
+        self.arch = tuple(arch)
+        self.meta = meta or {}
+        self.name = name
+
+    def reset(self) -> None:
+        pass
+
+    def act_normalized(self, vec: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.net(torch.as_tensor(vec, dtype=torch.float32)[None]).numpy()[0].astype(np.float64)
+
+    def __call__(self, obs: MetaObservation) -> np.ndarray:
+        if obs.scan.shape[0] != self.beams:
+            raise ValueError(f"policy expects {self.beams} laser beams, got {obs.scan.shape[0]}")
+        vec = encode_observation(obs, self.space, self.scan_cap)
+        return self.space.denormalize(self.act_normalized(vec))
+
+    # ---------------------------------------------------------------------------------------------- files
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        blob = {"format": FORMAT, "version": VERSION, "kind": "neural", "space": space_to_dict(self.space),
+                "obs": {"scan_cap": self.scan_cap, "beams": self.beams,
+                        "local_goal_lookahead": self.local_goal_lookahead},
+                "arch": list(self.arch), "state_dict": self.net.state_dict(), "meta": self.meta}
+        fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            torch.save(blob, tmp)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, space: ParamSpace | None = None) -> NeuralPolicy:
+        """Load a policy file; `space` (if given) must be the Theta the file was made for."""
+        path = Path(path)
+        if not path.exists():
+            raise ParamError(f"policy file {str(path)!r} not found")
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # a truncated or foreign file
+            raise ParamError(f"policy file {str(path)!r} is not a readable appl policy ({exc})") from None
+        if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+            raise ParamError(f"{str(path)!r} is not an appl policy file (format {FORMAT!r} expected)")
+        if blob.get("version", 0) > VERSION:
+            raise ParamError(f"{str(path)!r} has version {blob['version']}, newer than this appl supports "
+                             f"({VERSION}); upgrade appl")
+        file_space = space_from_dict(blob["space"])
+        if space is not None and space_to_dict(space)["params"] != blob["space"]["params"]:
+            raise ParamError(f"{str(path)!r} was made for parameter space {file_space.name!r} "
+                             f"{list(file_space.names)}, not {space.name!r} {list(space.names)} (bounds or names "
+                             "differ); load it with its own space or retrain")
+        obs = blob["obs"]
+        arch = tuple(blob["arch"])
+        net = mlp(obs["beams"] + 1 + file_space.dim, arch, file_space.dim)
+        net.load_state_dict(blob["state_dict"])
+        return cls(net, file_space, obs["scan_cap"], obs["beams"], obs["local_goal_lookahead"], arch,
+                   blob.get("meta", {}), name=path.stem)

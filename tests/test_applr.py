@@ -1,0 +1,66 @@
+"""APPLR: the neural policy file, safety of its outputs, and training that resumes where it stopped."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from appl.nav.params import APPL_SPACE, ROS_JACKAL_SPACE, ParamError
+from appl.policies.base import MetaObservation
+from appl.policies.neural import NeuralPolicy, mlp
+
+
+def _obs(theta=None):
+    return MetaObservation(0.0, np.full(720, np.inf), np.linspace(-2.35, 2.35, 720), np.zeros(3), np.zeros(2),
+                           np.array([5.0, 0.0]), 0.1, APPL_SPACE.default if theta is None else theta)
+
+
+def test_policy_file_round_trip_and_space_check(tmp_path):
+    torch.manual_seed(0)
+    pol = NeuralPolicy(mlp(729, (16, 16), 8), APPL_SPACE, arch=(16, 16), meta={"steps": 3})
+    path = pol.save(tmp_path / "p.pt")
+    back = NeuralPolicy.load(path, APPL_SPACE)
+    assert np.array_equal(pol(_obs()), back(_obs())) and back.meta["steps"] == 3
+    with pytest.raises(ParamError, match="made for parameter space"):
+        NeuralPolicy.load(path, ROS_JACKAL_SPACE)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a policy")
+    with pytest.raises(ParamError, match="not a readable appl policy"):
+        NeuralPolicy.load(bad)
+    with pytest.raises(ParamError, match="not found"):
+        NeuralPolicy.load(tmp_path / "missing.pt")
+
+
+def test_whatever_the_network_outputs_parameters_stay_in_theta():
+    net = mlp(729, (8,), 8)
+    with torch.no_grad():
+        net[0].weight.fill_(float("nan"))
+    pol = NeuralPolicy(net, APPL_SPACE, arch=(8,))
+    th = pol(_obs())
+    assert np.all(th >= APPL_SPACE.low) and np.all(th <= APPL_SPACE.high)
+
+
+def test_training_resumes_step_counter_buffer_and_noise(tmp_path):
+    from appl.learners.applr import APPLRConfig, train_applr
+
+    cfg = APPLRConfig(worlds="gen:1", total_steps=24, n_envs=1, period=0.5, time_limit=4.0, success_y=None,
+                      learning_starts=8, checkpoint_every=12, batch_size=8, buffer_size=1000, net_arch=(16, 16))
+    train_applr(cfg, tmp_path, resume=False, progress=False)
+    state = json.loads((tmp_path / "state.json").read_text())
+    assert state["num_timesteps"] == 24
+    cfg.total_steps = 40
+    train_applr(cfg, tmp_path, resume=True, progress=False)
+    state2 = json.loads((tmp_path / "state.json").read_text())
+    assert state2["num_timesteps"] == 40 and state2["sigma"] == pytest.approx(cfg.sigma(40))
+    assert state2["wall_seconds"] > state["wall_seconds"]
+    from stable_baselines3 import TD3
+
+    model = TD3.load(tmp_path / "checkpoint.zip", device="cpu")
+    model.load_replay_buffer(tmp_path / "replay_buffer.pkl")
+    assert model.num_timesteps == 40 and model.replay_buffer.size() == 40
+    pol = NeuralPolicy.load(tmp_path / "policy.pt", APPL_SPACE)
+    assert pol.meta["steps"] == 40
+    cfg.period = 1.0
+    with pytest.raises(ValueError, match="other settings"):
+        train_applr(cfg, tmp_path, resume=True, progress=False)
