@@ -149,6 +149,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_experiment(args: argparse.Namespace) -> int:
+    if args.name != "applr":
+        raise CliError(f"unknown experiment {args.name!r}; known: applr")
+    from appl.experiments.applr import run_applr_experiment
+
+    run_applr_experiment(Path(args.out), policy=args.policy, trials=args.trials, steps=args.steps, quick=args.quick,
+                         workers=args.workers, barn_root=args.barn)
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from appl.demo import run_demo
 
@@ -222,6 +232,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-resume", action="store_true", help="start over even if --out has a checkpoint")
     common(t)
     t.set_defaults(func=cmd_train)
+
+    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: seed Sec. 7 tables and figure)")
+    x.add_argument("name", choices=["applr"])
+    x.add_argument("--policy", metavar="FILE", help="evaluate this policy file instead of training one")
+    x.add_argument("--trials", type=int, default=40, help="trials per world (seed: 40)")
+    x.add_argument("--steps", type=int, default=40_000, help="training steps when no --policy is given")
+    x.add_argument("--workers", type=int, default=None)
+    x.add_argument("--quick", action="store_true", help="tiny training and evaluation (CI)")
+    x.add_argument("--out", default="runs/experiment-applr")
+    common(x)
+    x.set_defaults(func=cmd_experiment)
 
     from appl.eval.cli_eval import add_eval_commands
 
