@@ -26,9 +26,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="4 worlds and a 20 s time limit")
     ap.add_argument("--barn", metavar="DIR", help="BARN folder (default: $APPL_BARN_DIR or ../shared/barn)")
+    ap.add_argument("--worlds", type=int, default=None, help="number of worlds (default 12; --quick 4)")
     args = ap.parse_args(argv)
 
-    n = 4 if args.quick else 12
+    n = args.worlds or (4 if args.quick else 12)
     protocol = get_protocol("applr-paper")
     if args.quick:
         protocol = dataclasses.replace(protocol, time_limit=20.0)

@@ -56,11 +56,27 @@ def test_training_resumes_step_counter_buffer_and_noise(tmp_path):
     assert state2["wall_seconds"] > state["wall_seconds"]
     from stable_baselines3 import TD3
 
-    model = TD3.load(tmp_path / "checkpoint.zip", device="cpu")
+    with pytest.warns(UserWarning, match="n_steps"):
+        model = TD3.load(tmp_path / "checkpoint.zip", device="cpu")
     model.load_replay_buffer(tmp_path / "replay_buffer.pkl")
     assert model.num_timesteps == 40 and model.replay_buffer.size() == 40
+    assert model.replay_buffer.n_steps == 4  # n-step returns survive the checkpoint
     pol = NeuralPolicy.load(tmp_path / "policy.pt", APPL_SPACE)
     assert pol.meta["steps"] == 40
     cfg.period = 1.0
     with pytest.raises(ValueError, match="other settings"):
         train_applr(cfg, tmp_path, resume=True, progress=False)
+
+
+def test_a_neural_policy_runs_through_the_evaluation_harness(tmp_path):
+    from appl.eval.policyspec import fixed_spec, parse_policy_arg
+    from appl.eval.protocols import get_protocol
+    from appl.eval.runner import evaluate, read_rows
+
+    torch.manual_seed(1)
+    path = NeuralPolicy(mlp(729, (16,), 8), APPL_SPACE, arch=(16,)).save(tmp_path / "p.pt")
+    spec = parse_policy_arg(f"learned=neural:{path}")
+    run = evaluate([fixed_spec("default"), spec], get_protocol("barn-challenge"), worlds_spec="gen:1", trials=1,
+                   workers=1, out_dir=tmp_path / "run", progress=False)
+    rows = read_rows(run / "rows.csv").rows
+    assert sorted(r["policy"] for r in rows) == ["default", "learned"]

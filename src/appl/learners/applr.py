@@ -129,7 +129,11 @@ def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_roo
     noise = VectorizedActionNoise(NormalActionNoise(np.zeros(dim), cfg.sigma_start * np.ones(dim)), n_envs)
     logger = configure(str(out / "logs"), ["csv"])
     if resume and ckpt.exists():
-        model = TD3.load(ckpt, env=vec, device="cpu")
+        import warnings
+
+        with warnings.catch_warnings():  # SB3 warns that n_steps is "ignored": the saved NStepReplayBuffer keeps it
+            warnings.filterwarnings("ignore", message=".*n_steps.*")
+            model = TD3.load(ckpt, env=vec, device="cpu")
         if rb_path.exists():
             model.load_replay_buffer(rb_path)
         model.action_noise = noise
