@@ -80,3 +80,18 @@ def test_a_neural_policy_runs_through_the_evaluation_harness(tmp_path):
                    workers=1, out_dir=tmp_path / "run", progress=False)
     rows = read_rows(run / "rows.csv").rows
     assert sorted(r["policy"] for r in rows) == ["default", "learned"]
+
+
+def test_distributed_rollouts_on_a_local_ray_cluster(tmp_path):
+    ray = pytest.importorskip("ray")
+    from appl.learners.applr import APPLRConfig, train_applr
+
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    try:
+        cfg = APPLRConfig(worlds="gen:1", total_steps=16, n_envs=2, period=0.5, time_limit=3.0, success_y=None,
+                          learning_starts=8, checkpoint_every=100, batch_size=8, buffer_size=1000, net_arch=(16, 16))
+        path = train_applr(cfg, tmp_path, resume=False, progress=False, use_ray=True)
+        state = json.loads((tmp_path / "state.json").read_text())
+        assert state["num_timesteps"] == 16 and NeuralPolicy.load(path).meta["steps"] == 16
+    finally:
+        ray.shutdown()

@@ -143,7 +143,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CliError(f"unknown method {args.method!r}; 'appl train' knows: applr")
     cfg = APPLRConfig(worlds=args.worlds, total_steps=args.steps, n_envs=args.envs, period=args.period,
                       seed=args.seed, checkpoint_every=args.checkpoint_every)
-    path = train_applr(cfg, Path(args.out), resume=not args.no_resume, barn_root=args.barn)
+    path = train_applr(cfg, Path(args.out), resume=not args.no_resume, barn_root=args.barn,
+                       use_ray=args.ray is not None, ray_address=None if args.ray in (None, "local") else args.ray)
     print(f"wrote {path} (evaluate it with: appl evaluate --protocol applr-paper --policy default "
           f"--policy applr=neural:{path})")
     return 0
@@ -230,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--checkpoint-every", type=int, default=5000, help="steps between checkpoints")
     t.add_argument("--out", default="runs/applr", help="run folder; rerun to resume from its checkpoint")
     t.add_argument("--no-resume", action="store_true", help="start over even if --out has a checkpoint")
+    t.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                   help="run the environments as Ray actors: alone for a local Ray, 'auto' or HOST:PORT for a cluster")
     common(t)
     t.set_defaults(func=cmd_train)
 

@@ -95,9 +95,12 @@ def _atomic_sb3_save(save_fn, path: Path) -> None:
     os.replace(produced, path)
 
 
-def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_root=None, progress: bool = True
-                ) -> Path:
-    """Train (or continue training) APPLR; writes checkpoints, logs, the learning curve and `policy.pt`."""
+def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_root=None, progress: bool = True,
+                ray_address: str | None = None, use_ray: bool = False) -> Path:
+    """Train (or continue training) APPLR; writes checkpoints, logs, the learning curve and `policy.pt`.
+
+    With `use_ray`, the environments run in Ray actors (`ray_address`: None for a local Ray, 'auto' or
+    host:port for a cluster) instead of local subprocesses; everything else is the same."""
     import torch
     from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
@@ -124,7 +127,12 @@ def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_roo
     write_json_atomic(cfg_path, {"applr": asdict(cfg), **run_record(asdict(cfg), {"seed": cfg.seed})})
 
     envs = [_make_env(cfg, i, barn_root, str(out)) for i in range(n_envs)]
-    vec = SubprocVecEnv(envs) if n_envs > 1 else DummyVecEnv(envs)
+    if use_ray:
+        from appl.learners.ray_vec_env import RayVecEnv
+
+        vec = RayVecEnv(envs, address=ray_address)
+    else:
+        vec = SubprocVecEnv(envs) if n_envs > 1 else DummyVecEnv(envs)
     dim = vec.action_space.shape[0]
     noise = VectorizedActionNoise(NormalActionNoise(np.zeros(dim), cfg.sigma_start * np.ones(dim)), n_envs)
     logger = configure(str(out / "logs"), ["csv"])
