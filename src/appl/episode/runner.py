@@ -160,8 +160,11 @@ class Simulation:
         self.theta_t.append(self.t)
         return out
 
-    def tick(self) -> bool:
-        """One controller tick: costmaps from the scan, move_base, then physics until the next tick. Returns done."""
+    def tick(self, command: tuple[float, float] | None = None) -> bool:
+        """One controller tick: costmaps from the scan, move_base, then physics until the next tick. Returns done.
+
+        With `command`, a driver other than move_base (a person, a teleoperation device) gives cmd_vel; the stack
+        still updates its costmaps and global plan in the shadow."""
         if self.done:
             return True
         cfg, nav, robot, world = self.cfg, self.nav, self.robot, self.world
@@ -176,7 +179,11 @@ class Simulation:
         hits[:, 0] = ox + scan[ok] * np.cos(a)
         hits[:, 1] = oy + scan[ok] * np.sin(a)
         nav.update_costmaps(t, pose, (ox, oy), hits)
-        out = nav.control(t, pose, (s.v, s.w))
+        if command is None:
+            out = nav.control(t, pose, (s.v, s.w))
+        else:
+            nav.update_plan(t, pose)
+            out = (float(command[0]), float(command[1]))
         if out is not None:
             self.cmd = out
             robot.command(*out)

@@ -263,6 +263,13 @@ class NavigationStack:
                 self.recovery_trigger = "PLANNING_R"
         self.next_plan_time = t + 1.0 / self.cfg.planner_frequency
 
+    def update_plan(self, t: float, pose: np.ndarray) -> np.ndarray | None:
+        """Shadow mode (a person drives): keep the global plan current at planner_frequency, as move_base would,
+        so a recording holds the plan the planner would have followed."""
+        if t + 1e-9 >= self.next_plan_time:
+            self._make_plan(t, pose)
+        return self.plan
+
     def control(self, t: float, pose: np.ndarray, vel: tuple[float, float]) -> tuple[float, float] | None:
         """One controller tick. Returns cmd_vel, or None when move_base publishes nothing this cycle."""
         self.t = t

@@ -1,0 +1,74 @@
+"""Interaction data: recording a simulated teleoperator, the dataset format, its errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from appl.datasets.interaction import DatasetError, InteractionDataset, SegmentRecorder
+from appl.episode.runner import EpisodeConfig
+from appl.humans.record import record_drive
+from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
+from appl.world.courses import make_course
+
+
+@pytest.fixture(scope="module")
+def demo():
+    w = make_course(["open", "corridor"], seed=0)
+    teleop = SimulatedTeleoperator(w, HumanTraits(), seed=0)
+    return w, record_drive(w, teleop.command, seed=0, config=EpisodeConfig(time_limit=60))
+
+
+def test_simulated_teleoperator_reaches_the_goal_and_is_recorded(demo):
+    w, (seg, outcome) = demo
+    assert outcome == "success" and len(seg) > 50
+    assert seg.scan.shape == (len(seg), 720) and len(seg.plan(len(seg) // 2)) > 0
+    assert 0.25 < np.mean(seg.action[:, 0]) and seg.action[:, 0].max() <= HumanTraits().max_speed * 1.3
+
+
+def test_slower_where_narrow(demo):
+    from appl.world.courses import region_at
+
+    w, (seg, _) = demo
+    kinds = [region_at(w, x, y) for x, y in seg.pose[:, :2]]
+    v = seg.vel[:, 0]
+    open_v = v[[k == "open" for k in kinds]]
+    corr_v = v[[k == "corridor" for k in kinds]]
+    assert open_v.mean() > 1.3 * corr_v.mean()
+
+
+def test_dataset_round_trip_append_and_corruption(demo, tmp_path):
+    _, (seg, _) = demo
+    ds = InteractionDataset(tmp_path / "d.appldata", laser={"beams": 720}, create=True)
+    ds.append(seg)
+    seg.meta["type"] = "A"
+    seg.kind = "intervention"
+    ds.append(seg)
+    back = InteractionDataset(tmp_path / "d.appldata")
+    assert len(back) == 2 and np.array_equal(back.segment(0).scan, seg.scan)
+    assert back.segment(1).meta["type"] == "A" and len(back.segments("intervention")) == 1
+    # a truncated segment file is rejected with its name
+    f = tmp_path / "d.appldata" / "seg_00001.npz"
+    f.write_bytes(f.read_bytes()[:100])
+    with pytest.raises(DatasetError, match="seg_00001.npz.*truncated"):
+        back.segment(1)
+    assert len(back.segment(0)) == len(seg)  # earlier data intact
+    (tmp_path / "d.appldata" / "dataset.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="not valid JSON"):
+        InteractionDataset(tmp_path / "d.appldata")
+    with pytest.raises(DatasetError, match="no dataset.json"):
+        InteractionDataset(tmp_path / "missing")
+
+
+def test_empty_and_inconsistent_recordings_are_rejected():
+    with pytest.raises(DatasetError, match="empty"):
+        SegmentRecorder("demonstration").segment()
+    r = SegmentRecorder("intervention")
+    r.add(0.0, np.ones(720), (0, 0, 0), (0, 0), (0.5, 0), (1, 0))
+    with pytest.raises(DatasetError, match="type 'A' or 'B'"):
+        r.segment()
+    r = SegmentRecorder("demonstration")
+    r.add(0.0, np.ones(720), (0, 0, 0), (0, 0), (float("nan"), 0), (1, 0))
+    with pytest.raises(DatasetError, match="NaN"):
+        r.segment()
+    assert json.dumps({"ok": 1})
