@@ -19,7 +19,7 @@ def record_drive(world: World, driver: Driver, seed: int = 0, config: EpisodeCon
     what the planner needs to be queried again offline (scan, odometry, goal, the global plan in force).
     Returns the segment and the trial's outcome."""
     sim = Simulation(world, seed, config or EpisodeConfig())
-    rec = SegmentRecorder(kind, {"world": world.name, "seed": seed, **(meta or {})})
+    rec = SegmentRecorder(kind, {"world": world.name, "seed": seed, "nav_bounds": list(world.bounds), **(meta or {})})
     while not sim.done:
         scan = sim.sense().copy()
         pose = sim.pose()

@@ -1,0 +1,131 @@
+"""Behaviour cloning of planner parameters (seed Eq. 2, APPLD Sec. 4.1.2):
+
+    theta* = argmin_theta  sum_i || a_i - G_theta(x_i) ||_H
+
+G_theta(x_i) is the real navigation stack queried on the recorded states, open loop, as the authors' code did
+with a rosbag replay (appl_reference Part B 2.4): a fresh move_base with the candidate parameters is fed the
+recorded scans and odometry of the segment in order, so its costmaps are rebuilt from the scans (inflated with
+the candidate inflation_radius) and navfn re-plans from the recorded goal; its cmd_vel at every step is
+compared with the driver's. When move_base publishes nothing at a step, its last command counts if it is at
+most `stale` seconds old, else zero (the authors' 0.25 s rule). H = diag(h_v, h_w), default I (MSE_v + MSE_w).
+
+The minimisation is CMA-ES (pycma), bounded, in the authors' normalised box [0, 10]^d with x0 = 5, sigma0 = 2
+and population 12 (Part B 2.5); candidates of a generation are evaluated in parallel (a process pool, or Ray).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from appl.datasets.interaction import Segment
+from appl.nav.move_base import NavConfig, NavigationStack
+from appl.nav.params import APPL_SPACE, ParamSpace
+from appl.robot.laser import LaserConfig
+
+
+def segment_bounds(seg: Segment, margin: float = 6.0) -> tuple[float, float, float, float]:
+    pts = np.vstack([seg.pose[:, :2], seg.goal, seg.plan_xy if len(seg.plan_xy) else seg.goal])
+    return (float(pts[:, 0].min() - margin), float(pts[:, 1].min() - margin), float(pts[:, 0].max() + margin),
+            float(pts[:, 1].max() + margin))
+
+
+def replay_commands(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SPACE, nav: NavConfig | None = None,
+                    laser: LaserConfig | None = None, stale: float = 0.25) -> np.ndarray:
+    """The stack's cmd_vel (n, 2) at every recorded step, open loop, with parameters theta."""
+    laser = laser or LaserConfig()
+    angles = laser.angles
+    if seg.scan.shape[1] != len(angles):
+        raise ValueError(f"segment has {seg.scan.shape[1]} beams; the laser model has {len(angles)}")
+    goal = tuple(seg.goal[0])
+    start_yaw = math.atan2(goal[1] - seg.pose[0, 1], goal[0] - seg.pose[0, 0])
+    # the recording's own navigation bounds make the replay exact; a real robot's bag falls back to its poses
+    bounds = tuple(seg.meta["nav_bounds"]) if "nav_bounds" in seg.meta else segment_bounds(seg)
+    stack = NavigationStack(bounds, goal, start_yaw, np.asarray(theta), nav or NavConfig(), space)
+    out = np.zeros((len(seg), 2))
+    last, last_t = (0.0, 0.0), -math.inf
+    t0 = float(seg.t[0])
+    for i in range(len(seg)):
+        x, y, yaw = seg.pose[i]
+        scan = seg.scan[i]
+        ok = np.isfinite(scan)
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy = x + c * laser.offset_x - s * laser.offset_y, y + s * laser.offset_x + c * laser.offset_y
+        a = angles[ok] + yaw
+        r = scan[ok].astype(np.float64)
+        hits = np.column_stack([ox + r * np.cos(a), oy + r * np.sin(a)])
+        t = float(seg.t[i]) - t0
+        stack.update_costmaps(t, seg.pose[i], (ox, oy), hits)
+        cmd = stack.control(t, seg.pose[i], (float(seg.vel[i, 0]), float(seg.vel[i, 1])))
+        if cmd is not None:
+            last, last_t = cmd, t
+        out[i] = last if t - last_t <= stale + 1e-9 else (0.0, 0.0)
+    return out
+
+
+def bc_loss(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SPACE, h: tuple[float, float] = (1.0, 1.0),
+            nav: NavConfig | None = None) -> float:
+    """mean_i (h_v (v_i - v_i^G)^2 + h_w (w_i - w_i^G)^2): the seed's Eq. 2 with H = diag(h)."""
+    g = replay_commands(seg, theta, space, nav)
+    err = seg.action - g
+    return float(np.mean(h[0] * err[:, 0] ** 2 + h[1] * err[:, 1] ** 2))
+
+
+@dataclass
+class CMAConfig:
+    popsize: int = 12
+    maxiter: int = 60
+    sigma0: float = 2.0
+    seed: int = 0
+    tolfun: float = 1e-11
+    workers: int = 0  # 0 = all cores; 1 = in process
+
+
+def _loss_task(args) -> float:
+    seg, theta, space, h, nav = args
+    return bc_loss(seg, theta, space, h, nav)
+
+
+def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfig | None = None,
+                     h: tuple[float, float] = (1.0, 1.0), nav: NavConfig | None = None,
+                     x0: np.ndarray | None = None, log=None) -> tuple[np.ndarray, float, list[float]]:
+    """CMA-ES over Theta (normalised to [0, 10]^d). Returns (theta*, its loss, best loss per generation)."""
+    import cma
+
+    cfg = cfg or CMAConfig()
+    lo, hi = space.low, space.high
+
+    def to_theta(z: np.ndarray) -> np.ndarray:
+        return space.validate(lo + np.clip(z, 0, 10) / 10.0 * (hi - lo), "clip")
+
+    z0 = np.full(space.dim, 5.0) if x0 is None else 10.0 * (space.validate(x0, "clip") - lo) / (hi - lo)
+    es = cma.CMAEvolutionStrategy(z0, cfg.sigma0, {"bounds": [0, 10], "popsize": cfg.popsize, "maxiter": cfg.maxiter,
+                                                    "tolfun": cfg.tolfun, "seed": cfg.seed + 1, "verbose": -9})
+    workers = cfg.workers or os.cpu_count() or 1
+    pool = None
+    if workers > 1:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(workers)
+    best_theta, best_loss, history = space.validate(to_theta(z0), "clip"), math.inf, []
+    try:
+        while not es.stop():
+            zs = es.ask()
+            thetas = [to_theta(np.asarray(z)) for z in zs]
+            tasks = [(seg, th, space, h, nav) for th in thetas]
+            losses = pool.map(_loss_task, tasks) if pool else [_loss_task(t) for t in tasks]
+            es.tell(zs, losses)
+            i = int(np.argmin(losses))
+            if losses[i] < best_loss:
+                best_loss, best_theta = float(losses[i]), thetas[i]
+            history.append(best_loss)
+            if log:
+                log(f"generation {len(history)}: best loss {best_loss:.5f}")
+    finally:
+        if pool:
+            pool.close()
+            pool.join()
+    return best_theta, best_loss, history

@@ -1,0 +1,40 @@
+"""Behaviour cloning of planner parameters: the replay is exact, and CMA-ES finds the demonstrator's set."""
+
+import numpy as np
+
+from appl.datasets.interaction import SegmentRecorder
+from appl.episode.runner import EpisodeConfig, Simulation
+from appl.learners.bc import CMAConfig, bc_loss, clone_parameters
+from appl.nav.params import APPL_SPACE, Param, ParamSpace
+from appl.world.courses import make_course
+
+
+def planner_demonstration(theta, seconds=8.0, seed=0):
+    """A demonstration made by the navigation stack itself with parameters theta."""
+    w = make_course(["open"], seed=0)
+    sim = Simulation(w, seed, EpisodeConfig(time_limit=seconds))
+    sim.set_params(theta)
+    rec = SegmentRecorder("demonstration", {"nav_bounds": list(w.bounds)})
+    while not sim.done:
+        scan, pose = sim.sense().copy(), sim.pose()
+        vel = np.array([sim.robot.state.v, sim.robot.state.w])
+        t = sim.t
+        sim.tick()
+        rec.add(t, scan, pose, vel, sim.cmd, w.goal, sim.nav.plan)
+    return rec.segment()
+
+
+def test_replay_of_the_planner_itself_has_zero_loss():
+    theta = APPL_SPACE.validate({"max_vel_x": 1.0, "max_vel_theta": 2.0}, "raise")
+    seg = planner_demonstration(theta)
+    assert bc_loss(seg, theta) == 0.0
+    assert bc_loss(seg, APPL_SPACE.default) > 0.01
+
+
+def test_cma_es_recovers_a_known_parameter_set():
+    space = ParamSpace((Param("max_vel_x", 0.2, 2.0, 0.5), Param("max_vel_theta", 0.314, 3.14, 1.57)), name="two")
+    target = np.array([1.2, 1.57])
+    seg = planner_demonstration(APPL_SPACE.validate({"max_vel_x": 1.2}, "raise"), seconds=6.0)
+    theta, loss, hist = clone_parameters(seg, space, CMAConfig(popsize=6, maxiter=8, workers=1, seed=0))
+    assert hist[-1] <= hist[0] and loss < 0.02
+    assert abs(theta[0] - target[0]) < 0.15
