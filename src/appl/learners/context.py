@@ -1,0 +1,155 @@
+"""Context prediction for parameter libraries (seed Sec. 3.4, 4.1.3, 5.1.2).
+
+* APPLD's classifier f_phi: an MLP on the scan (718 beams: the first and last dropped, clamped to [0.1, 30] m),
+  one hidden layer of 10 units, cross-entropy (appl_reference Part B 2.7).
+* APPLI's Evidential Deep Learning classifier (Sensoy et al. 2018; Part B 3.3, 8): Conv1D(32, kernel 40,
+  stride 5) on the central 640 beams (inf interpolated, clipped to 5 m, /5), evidence = softplus(logits),
+  alpha = e + 1, S = sum alpha, belief uncertainty u = K / S, confidence = 1 - u; loss = the expected
+  cross-entropy sum_k y_k (psi(S) - psi(alpha_k)) + lambda_t KL(Dir(alpha~) || Dir(1)), lambda_t =
+  min(1, epoch / annealing_epochs).
+* The confidence rule (seed Eq. 6): context c if confidence >= epsilon_u (0.8), else the default context 0.
+* The mode filter (seed Eq. 4): the most frequent context over the last p predictions.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, deque
+
+import numpy as np
+import torch
+from torch import nn
+
+
+# ---------------------------------------------------------------------------------------------- features
+def appld_features(scan: np.ndarray) -> np.ndarray:
+    """APPLD classifier input: drop the first and last beams, clamp to [0.1, 30] m (no return = 30)."""
+    s = np.nan_to_num(np.asarray(scan, dtype=np.float64), posinf=30.0)
+    return np.clip(s[..., 1:-1], 0.1, 30.0).astype(np.float32)
+
+
+def appli_features(scan: np.ndarray, beams: int = 640, clip: float = 5.0) -> np.ndarray:
+    """APPLI classifier input: inf runs interpolated (runs at the ends -> 0.05), clipped to 5 m, /5, centre crop."""
+    s = np.array(scan, dtype=np.float64, ndmin=2)
+    out = np.empty_like(s)
+    for i, row in enumerate(s):
+        ok = np.isfinite(row)
+        if ok.any():
+            idx = np.arange(len(row))
+            r = np.interp(idx, idx[ok], row[ok])
+            r[: np.argmax(ok)] = 0.05
+            r[len(row) - np.argmax(ok[::-1]):] = 0.05
+        else:
+            r = np.full(len(row), clip)
+        out[i] = r
+    n = s.shape[1]
+    a = (n - beams) // 2
+    feats = np.clip(out[:, a:a + beams], 0.0, clip) / clip
+    return feats.astype(np.float32) if np.ndim(scan) > 1 else feats[0].astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------- networks
+def appld_mlp(n_in: int, k: int, hidden: int = 10) -> nn.Module:
+    return nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, k))
+
+
+class ConvScanNet(nn.Module):
+    """APPLI's scan network: Conv1D(32, 40, stride 5) + ReLU + flatten + linear."""
+
+    def __init__(self, beams: int, k: int):
+        super().__init__()
+        self.conv = nn.Conv1d(1, 32, kernel_size=40, stride=5)
+        n = (beams - 40) // 5 + 1
+        self.head = nn.Linear(32 * n, k)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.relu(self.conv(x[:, None, :])).flatten(1))
+
+
+# ---------------------------------------------------------------------------------------------- EDL
+def edl_outputs(logits: torch.Tensor) -> dict[str, torch.Tensor]:
+    evidence = nn.functional.softplus(logits)
+    alpha = evidence + 1.0
+    s = alpha.sum(dim=1, keepdim=True)
+    k = logits.shape[1]
+    u = k / s
+    return {"evidence": evidence, "alpha": alpha, "prob": alpha / s, "uncertainty": u[:, 0],
+            "confidence": 1.0 - u[:, 0]}
+
+
+def kl_dirichlet_uniform(alpha: torch.Tensor) -> torch.Tensor:
+    """KL(Dir(alpha) || Dir(1)) per row."""
+    k = alpha.shape[1]
+    s = alpha.sum(dim=1)
+    return (torch.lgamma(s) - torch.lgamma(alpha).sum(dim=1) - torch.lgamma(torch.tensor(float(k)))
+            + ((alpha - 1) * (torch.digamma(alpha) - torch.digamma(s)[:, None])).sum(dim=1))
+
+
+def edl_loss(logits: torch.Tensor, y: torch.Tensor, epoch: int, annealing_epochs: int = 10) -> torch.Tensor:
+    """Sensoy's Eq. 4 (Bayes risk of the cross-entropy) + annealed KL on the misleading evidence."""
+    k = logits.shape[1]
+    onehot = nn.functional.one_hot(y, k).float()
+    alpha = nn.functional.softplus(logits) + 1.0
+    s = alpha.sum(dim=1, keepdim=True)
+    data = (onehot * (torch.digamma(s) - torch.digamma(alpha))).sum(dim=1)
+    alpha_tilde = (alpha - 1) * (1 - onehot) + 1
+    lam = min(1.0, epoch / max(annealing_epochs, 1))
+    return (data + lam * kl_dirichlet_uniform(alpha_tilde)).mean()
+
+
+def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: bool, epochs: int = 100,
+                     lr: float = 1e-3, batch: int = 64, seed: int = 0, annealing_epochs: int = 10,
+                     weight_decay: float = 0.0) -> dict:
+    """Train on (x, y); returns {"train_acc", "val_acc"} on a 75/25 split."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    idx = rng.permutation(len(x))
+    n_val = max(1, len(x) // 4) if len(x) >= 8 else 0
+    val, tr = idx[:n_val], idx[n_val:]
+    xt = torch.as_tensor(x, dtype=torch.float32)
+    yt = torch.as_tensor(y, dtype=torch.long)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    for epoch in range(epochs):
+        net.train()
+        perm = tr[rng.permutation(len(tr))]
+        for i in range(0, len(perm), batch):
+            b = perm[i:i + batch]
+            logits = net(xt[b])
+            loss = edl_loss(logits, yt[b], epoch, annealing_epochs) if evidential else \
+                nn.functional.cross_entropy(logits, yt[b])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    net.eval()
+    with torch.no_grad():
+        pred = net(xt).argmax(dim=1).numpy()
+    return {"train_acc": float((pred[tr] == y[tr]).mean()),
+            "val_acc": float((pred[val] == y[val]).mean()) if n_val else float("nan")}
+
+
+# ---------------------------------------------------------------------------------------------- deployment rules
+def confident_context(logits: torch.Tensor, epsilon_u: float = 0.8, offset: int = 1) -> np.ndarray:
+    """Seed Eq. 6: the predicted context (numbered from `offset`) where confidence >= epsilon_u, else 0."""
+    out = edl_outputs(logits)
+    pred = out["alpha"].argmax(dim=1).numpy() + offset
+    return np.where(out["confidence"].detach().numpy() >= epsilon_u, pred, 0)
+
+
+class ModeFilter:
+    """Seed Eq. 4: the most frequent context over the last p predictions (ties: the most recent of them)."""
+
+    def __init__(self, p: int):
+        if p < 1:
+            raise ValueError("the mode filter window p must be >= 1")
+        self.window: deque[int] = deque(maxlen=p)
+
+    def reset(self) -> None:
+        self.window.clear()
+
+    def __call__(self, c: int) -> int:
+        self.window.append(int(c))
+        counts = Counter(self.window)
+        top = max(counts.values())
+        for ctx in reversed(self.window):
+            if counts[ctx] == top:
+                return ctx
+        return int(c)

@@ -1,0 +1,57 @@
+"""Context prediction: the EDL loss and uncertainty on a toy problem, the confidence rule, the mode filter."""
+
+import numpy as np
+import torch
+from torch import nn
+
+from appl.learners.context import (
+    ModeFilter,
+    appld_features,
+    appli_features,
+    confident_context,
+    edl_loss,
+    edl_outputs,
+    kl_dirichlet_uniform,
+    train_classifier,
+)
+
+
+def test_kl_of_uniform_dirichlet_is_zero_and_loss_is_finite():
+    a = torch.ones(3, 4)
+    assert torch.allclose(kl_dirichlet_uniform(a), torch.zeros(3), atol=1e-6)
+    logits = torch.randn(5, 3)
+    y = torch.tensor([0, 1, 2, 0, 1])
+    assert torch.isfinite(edl_loss(logits, y, epoch=3))
+
+
+def test_edl_is_confident_on_training_contexts_and_unsure_away_from_them():
+    """EDL's uncertainty u = K / S measures missing evidence. With Sensoy's weight decay (0.005), points between
+    and beside the two training contexts get too little evidence to pass epsilon_u = 0.8 and fall back to the
+    default context. (A ReLU network still extrapolates evidence far out along the data's own direction.)"""
+    rng = np.random.default_rng(0)
+    x = np.vstack([rng.normal((-2, 0), 0.3, (200, 2)), rng.normal((2, 0), 0.3, (200, 2))]).astype(np.float32)
+    y = np.array([0] * 200 + [1] * 200)
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(2, 16), nn.ReLU(), nn.Linear(16, 2))
+    stats = train_classifier(net, x, y, evidential=True, epochs=60, lr=1e-2, batch=32, weight_decay=0.005)
+    assert stats["val_acc"] > 0.97
+    with torch.no_grad():
+        conf_train = edl_outputs(net(torch.tensor([[-2.0, 0.0], [2.0, 0.0]])))["confidence"]
+        conf_away = edl_outputs(net(torch.tensor([[0.0, 0.0], [0.0, 3.0], [0.0, -3.0], [0.0, 8.0]])))["confidence"]
+        ctx = confident_context(net(torch.tensor([[-2.0, 0.0], [0.0, 3.0], [2.0, 0.0]])), epsilon_u=0.8)
+    assert conf_train.min() > 0.8 and conf_away.max() < 0.8
+    assert list(ctx) == [1, 0, 2]  # unsure -> the default context 0
+
+
+def test_mode_filter():
+    f = ModeFilter(3)
+    assert [f(c) for c in [1, 1, 2, 1, 2, 2, 2]] == [1, 1, 1, 1, 2, 2, 2]
+
+
+def test_scan_features():
+    scan = np.full(720, np.inf)
+    scan[300:420] = 1.0
+    a = appld_features(scan)
+    assert a.shape == (718,) and a.max() == 30.0 and a.min() == 1.0
+    b = appli_features(scan)
+    assert b.shape == (640,) and np.isclose(b.max(), 0.2) and b.min() >= 0.0
