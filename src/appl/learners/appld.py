@@ -1,0 +1,85 @@
+"""APPLD: Adaptive Planner Parameter Learning from Demonstration (Xiao et al., RA-L 2020; seed Sec. 4, Alg. 2).
+
+  1. segment the demonstration into contexts with CHAMP (the number of contexts is found by the data);
+  2. behaviour-clone one parameter set per context (seed Eq. 2: CMA-ES on the open-loop replay loss);
+  3. train the context classifier f_phi on the labelled scans;
+  together with the mode filter (Eq. 4) these are the APPLD policy pi_D = M(B_phi(x)).
+
+The segmentation signal (the paper does not pin it down; appl_reference Part B 2.3) is, per step, the
+demonstrated v and w and two scan summaries (the mean of the ranges capped at 5 m, and the smallest range),
+standardised and averaged over `downsample` steps.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from appl.datasets.interaction import Segment
+from appl.learners.bc import CMAConfig, clone_parameters
+from appl.learners.champ import ChampParams, champ
+from appl.learners.context import appld_features, appld_mlp, train_classifier
+from appl.nav.params import APPL_SPACE, ParamSpace
+from appl.policies.library import ParameterLibraryPolicy
+
+
+@dataclass
+class APPLDConfig:
+    downsample: int = 10  # steps (at 20 Hz) per segmentation sample
+    # var_floor 0.1 on the standardised signal acts as measurement noise: without it a smooth signal is fitted
+    # best by many short near-constant segments
+    champ: ChampParams = field(default_factory=lambda: ChampParams(len_mean=20, len_sigma=15, min_seg_len=4,
+                                                                   var_floor=0.1))
+    cma: CMAConfig = field(default_factory=CMAConfig)
+    classifier_epochs: int = 100
+    window: int = 3  # mode filter p (the paper leaves it open; ours)
+    h: tuple[float, float] = (1.0, 1.0)
+
+
+def segmentation_signal(seg: Segment, downsample: int) -> np.ndarray:
+    scan = np.minimum(np.nan_to_num(seg.scan.astype(np.float64), posinf=5.0), 5.0)
+    feats = np.column_stack([seg.action[:, 0], seg.action[:, 1], scan.mean(axis=1), scan.min(axis=1)])
+    n = len(feats) // downsample
+    if n < 2:
+        raise ValueError(f"the demonstration is too short to segment ({len(feats)} steps)")
+    f = feats[: n * downsample].reshape(n, downsample, -1).mean(axis=1)
+    return (f - f.mean(axis=0)) / (f.std(axis=0) + 1e-9)
+
+
+def sub_segment(seg: Segment, a: int, b: int) -> Segment:
+    """Steps a..b-1 of a segment, plans re-indexed."""
+    off = seg.plan_offsets
+    return Segment(seg.kind, seg.t[a:b], seg.scan[a:b], seg.pose[a:b], seg.vel[a:b], seg.action[a:b],
+                   seg.goal[a:b], seg.plan_xy[off[a]:off[b]], off[a:b + 1] - off[a], seg.feedback[a:b],
+                   dict(seg.meta))
+
+
+def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace = APPL_SPACE, log=print
+                ) -> tuple[ParameterLibraryPolicy, dict]:
+    cfg = cfg or APPLDConfig()
+    t0 = time.perf_counter()
+    sig = segmentation_signal(demo, cfg.downsample)
+    cps = champ(sig, cfg.champ)
+    bounds = [(s.start * cfg.downsample, (s.end + 1) * cfg.downsample) for s in cps]
+    bounds[-1] = (bounds[-1][0], len(demo))
+    t_seg = time.perf_counter() - t0
+    log(f"APPLD: {len(bounds)} contexts found by CHAMP ({t_seg:.1f} s)")
+    library, losses = {}, {}
+    for k, (a, b) in enumerate(bounds, start=1):
+        theta, loss, _ = clone_parameters(sub_segment(demo, a, b), space, cfg.cma, cfg.h)
+        library[k], losses[k] = theta, loss
+        log(f"  context {k}: steps {a}-{b - 1}, BC loss {loss:.4f}, theta {np.round(theta, 2).tolist()}")
+    t_bc = time.perf_counter() - t0 - t_seg
+    labels = np.zeros(len(demo), dtype=np.int64)
+    for k, (a, b) in enumerate(bounds):
+        labels[a:b] = k
+    x = appld_features(demo.scan)
+    net = appld_mlp(x.shape[1], len(bounds))
+    stats = train_classifier(net, x, labels, evidential=False, epochs=cfg.classifier_epochs)
+    t_all = time.perf_counter() - t0
+    info = {"contexts": bounds, "bc_loss": losses, "classifier": stats, "seconds": {
+        "segmentation": t_seg, "cloning": t_bc, "classifier": t_all - t_seg - t_bc, "total": t_all}}
+    policy = ParameterLibraryPolicy("appld", library, net, space, cfg.window, meta=info)
+    return policy, info

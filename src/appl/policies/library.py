@@ -1,0 +1,115 @@
+"""Parameter-library policies (seed Sec. 3.4): theta = M(B_phi(s)), a context predictor and one parameter set
+per context. APPLD: an MLP classifier + the mode filter (Eq. 4). APPLI: an EDL classifier, the confidence rule
+(Eq. 6: context 0 = the default parameters when unsure) + the mode filter.
+
+File format (torch.save dict, atomic): format "appl-policy", version 1, kind "library", variant "appld" or
+"appli", the Theta declaration, the library (context -> theta, context 0 = default for APPLI), the classifier
+(architecture name, input size, number of contexts, state_dict), epsilon_u, the mode-filter window p.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from appl.learners.context import (
+    ConvScanNet,
+    ModeFilter,
+    appld_features,
+    appld_mlp,
+    appli_features,
+    confident_context,
+)
+from appl.nav.params import ParamError, ParamSpace
+from appl.policies.base import MetaObservation
+from appl.policies.neural import FORMAT, VERSION, space_from_dict, space_to_dict
+
+
+class ParameterLibraryPolicy:
+    def __init__(self, variant: str, library: dict[int, np.ndarray], net: torch.nn.Module, space: ParamSpace,
+                 window: int = 3, epsilon_u: float = 0.8, meta: dict | None = None, name: str | None = None):
+        if variant not in ("appld", "appli"):
+            raise ValueError(f"variant must be 'appld' or 'appli', got {variant!r}")
+        self.variant = variant
+        self.space = space
+        self.library = {int(k): space.validate(v, "raise") for k, v in library.items()}
+        if variant == "appli":
+            self.library.setdefault(0, space.default.copy())
+        self.net = net.eval()
+        self.window = window
+        self.epsilon_u = epsilon_u
+        self.filter = ModeFilter(window)
+        self.meta = meta or {}
+        self.name = name or variant
+        self.contexts: list[int] = []  # the contexts chosen during the current episode
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self.contexts = []
+
+    def features(self, scan: np.ndarray) -> np.ndarray:
+        return appld_features(scan) if self.variant == "appld" else appli_features(scan)
+
+    def predict(self, scan: np.ndarray) -> int:
+        x = torch.as_tensor(self.features(scan)[None])
+        with torch.no_grad():
+            logits = self.net(x)
+        if self.variant == "appld":
+            return int(logits.argmax(dim=1).item()) + 1  # APPLD contexts are numbered 1..K
+        return int(confident_context(logits, self.epsilon_u, offset=1)[0])
+
+    def __call__(self, obs: MetaObservation) -> np.ndarray:
+        c = self.filter(self.predict(obs.scan))
+        self.contexts.append(c)
+        return self.library[c].copy() if c in self.library else self.space.default.copy()
+
+    # ---------------------------------------------------------------------------------------------- files
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arch = "mlp" if self.variant == "appld" else "conv"
+        first = next(iter(self.net.parameters()))
+        n_in = first.shape[1] if arch == "mlp" else 640
+        k = list(self.net.parameters())[-1].shape[0]
+        blob = {"format": FORMAT, "version": VERSION, "kind": "library", "variant": self.variant,
+                "space": space_to_dict(self.space), "library": {str(c): th.tolist() for c, th in self.library.items()},
+                "classifier": {"arch": arch, "n_in": int(n_in), "k": int(k), "state_dict": self.net.state_dict()},
+                "epsilon_u": self.epsilon_u, "window": self.window, "meta": self.meta}
+        fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            torch.save(blob, tmp)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, space: ParamSpace | None = None) -> ParameterLibraryPolicy:
+        path = Path(path)
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=False)
+        except FileNotFoundError:
+            raise ParamError(f"policy file {str(path)!r} not found") from None
+        except Exception as exc:
+            raise ParamError(f"policy file {str(path)!r} is not a readable appl policy ({exc})") from None
+        if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("kind") != "library":
+            raise ParamError(f"{str(path)!r} is not an appl parameter-library policy")
+        if blob.get("version", 0) > VERSION:
+            raise ParamError(f"{str(path)!r} has version {blob['version']}, newer than this appl; upgrade appl")
+        file_space = space_from_dict(blob["space"])
+        if space is not None and space_to_dict(space)["params"] != blob["space"]["params"]:
+            raise ParamError(f"{str(path)!r} was made for parameter space {list(file_space.names)}, "
+                             f"not {list(space.names)}")
+        c = blob["classifier"]
+        net = appld_mlp(c["n_in"], c["k"]) if c["arch"] == "mlp" else ConvScanNet(c["n_in"], c["k"])
+        net.load_state_dict(c["state_dict"])
+        lib = {int(k): np.array(v) for k, v in blob["library"].items()}
+        return cls(blob["variant"], lib, net, file_space, blob["window"], blob["epsilon_u"], blob.get("meta"),
+                   name=path.stem)
+

@@ -1,0 +1,53 @@
+"""APPLD end to end on a short two-region demonstration, and the library policy file."""
+
+import numpy as np
+import pytest
+
+from appl.episode.runner import EpisodeConfig, run_episode
+from appl.humans.record import record_drive
+from appl.humans.teleop import SimulatedTeleoperator
+from appl.learners.appld import APPLDConfig, learn_appld, sub_segment
+from appl.learners.bc import CMAConfig
+from appl.learners.champ import ChampParams
+from appl.nav.params import APPL_SPACE, ROS_JACKAL_SPACE, ParamError
+from appl.policies.library import ParameterLibraryPolicy
+from appl.world.courses import make_course
+
+
+@pytest.fixture(scope="module")
+def learned():
+    w = make_course(["open", "corridor"], seed=0)
+    seg, outcome = record_drive(w, SimulatedTeleoperator(w, seed=0).command, seed=0,
+                                config=EpisodeConfig(time_limit=60))
+    assert outcome == "success"
+    cfg = APPLDConfig(champ=ChampParams(len_mean=20, len_sigma=10, min_seg_len=5, var_floor=0.1),
+                      cma=CMAConfig(popsize=4, maxiter=2, workers=1), classifier_epochs=30)
+    policy, info = learn_appld(seg, cfg, log=lambda *_: None)
+    return w, seg, policy, info
+
+
+def test_appld_finds_contexts_and_builds_a_deployable_policy(learned):
+    w, seg, policy, info = learned
+    assert 2 <= len(info["contexts"]) <= 6 and info["classifier"]["train_acc"] > 0.8
+    assert info["contexts"][0][0] == 0 and info["contexts"][-1][1] == len(seg)
+    res = run_episode(w, policy, seed=1, config=EpisodeConfig(time_limit=60))
+    assert res.outcome in ("success", "timeout", "collision") and len(set(policy.contexts)) >= 1
+    th = res.log["theta"]
+    assert np.all(th >= APPL_SPACE.low) and np.all(th <= APPL_SPACE.high)
+
+
+def test_library_policy_file_round_trip(learned, tmp_path):
+    _, seg, policy, _ = learned
+    path = policy.save(tmp_path / "appld.pt")
+    back = ParameterLibraryPolicy.load(path, APPL_SPACE)
+    assert back.library.keys() == policy.library.keys()
+    assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, len(seg), 25))
+    with pytest.raises(ParamError, match="made for parameter space"):
+        ParameterLibraryPolicy.load(path, ROS_JACKAL_SPACE)
+
+
+def test_sub_segment_reindexes_plans(learned):
+    _, seg, _, _ = learned
+    part = sub_segment(seg, 10, 30)
+    part.validate()
+    assert np.array_equal(part.plan(0), seg.plan(10)) and len(part) == 20
