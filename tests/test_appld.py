@@ -51,3 +51,23 @@ def test_sub_segment_reindexes_plans(learned):
     part = sub_segment(seg, 10, 30)
     part.validate()
     assert np.array_equal(part.plan(0), seg.plan(10)) and len(part) == 20
+
+
+def test_appli_learns_one_context_per_intervention_and_falls_back_to_default(learned):
+    from appl.learners.appli import APPLIConfig, learn_appli
+
+    w, seg, _, _ = learned
+    a, b = sub_segment(seg, 20, 80), sub_segment(seg, len(seg) - 80, len(seg) - 20)
+    a.kind, b.kind = "intervention", "intervention"
+    a.meta["type"], b.meta["type"] = "A", "B"
+    policy, info = learn_appli([a, b], APPLIConfig(cma=CMAConfig(popsize=4, maxiter=2, workers=1),
+                                                   classifier_epochs=30, lr=1e-3))
+    assert set(policy.library) == {0, 1, 2} and np.array_equal(policy.library[0], APPL_SPACE.default)
+    scans = seg.scan[::40]
+    policy.epsilon_u = 1.01  # never confident enough: always the default context (Eq. 6)
+    assert all(policy.predict(s) == 0 for s in scans)
+    policy.epsilon_u = 0.0  # no confidence measure (the seed's ablation): always an intervention context
+    assert all(policy.predict(s) in (1, 2) for s in scans)
+    policy.epsilon_u = 0.8
+    res = run_episode(w, policy, seed=0, config=EpisodeConfig(time_limit=20))
+    assert set(policy.contexts) <= {0, 1, 2} and len(res.log["theta"]) > 0

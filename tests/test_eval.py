@@ -116,7 +116,7 @@ def test_policy_syntax(tmp_path):
     assert pickle.loads(pickle.dumps(f)) == f
     (tmp_path / "bad.yaml").write_text("max_vel_x: fast\n")
     bad = [("x=" + str(tmp_path / "bad.yaml"), "must be a number"), ("x=missing.yaml", "not found"),
-           ("x=library:lib.pt", "unknown policy kind 'library'"), ("x=neural:nowhere.pt", "not found"),
+           ("x=champ:lib.pt", "unknown policy kind 'champ'"), ("x=neural:nowhere.pt", "not found"),
            ("fast:warp=2", "unknown parameter 'warp'"),
            ("fast:max_vel_x=9", "out of bounds"), ("fast:max_vel_x=abc", "not a number"), ("??", "cannot read")]
     for arg, msg in bad:

@@ -243,3 +243,18 @@ def _build_neural(spec: PolicySpec) -> ParameterPolicy:
 
 register_policy_kind("neural", _build_neural,
                      help="a learned neural parameter policy file (APPLR): neural:policy.pt")
+
+
+def _build_library(spec: PolicySpec) -> ParameterPolicy:
+    from appl.policies.library import ParameterLibraryPolicy
+
+    try:
+        pol = ParameterLibraryPolicy.load(spec.data["path"])
+    except ParamError as exc:
+        raise EvalError(str(exc)) from None
+    pol.name = spec.name
+    return pol
+
+
+register_policy_kind("library", _build_library,
+                     help="a parameter library with its context predictor (APPLD, APPLI): library:policy.pt")
