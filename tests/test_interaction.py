@@ -72,3 +72,30 @@ def test_empty_and_inconsistent_recordings_are_rejected():
     with pytest.raises(DatasetError, match="NaN"):
         r.segment()
     assert json.dumps({"ok": 1})
+
+
+def test_simulated_intervener_takes_over_when_the_robot_is_too_slow():
+    from appl.humans.intervener import InterventionRules, SimulatedIntervener
+    from appl.policies.base import FixedPolicy
+
+    w = make_course(["open", "corridor"], seed=0)
+    person = SimulatedIntervener(w, rules=InterventionRules(slow_ratio=0.7, slow_seconds=2.0, segment_seconds=3.0,
+                                                            max_interventions=2), seed=0)
+    segs, res = person.watch(FixedPolicy(), seed=0, config=EpisodeConfig(time_limit=40))
+    assert 1 <= len(segs) <= 2 and all(s.kind == "intervention" for s in segs)
+    assert segs[0].meta["type"] == "B" and len(segs[0].meta["reset_state"]) == 3
+    assert segs[0].action[:, 0].max() > 0.5  # the person drives faster than the default's 0.5 m/s
+    for s in segs:
+        s.validate()
+
+
+def test_type_a_intervention_when_stuck():
+    from appl.humans.intervener import InterventionRules, SimulatedIntervener
+    from appl.policies.base import FixedPolicy
+
+    w = make_course(["open"], seed=0)
+    crawl = FixedPolicy({"max_vel_x": 0.2, "max_vel_theta": 0.314})
+    person = SimulatedIntervener(w, rules=InterventionRules(type_b=False, stuck_progress=1.5, stuck_seconds=4.0,
+                                                            segment_seconds=2.0, max_interventions=1), seed=0)
+    segs, _ = person.watch(crawl, seed=0, config=EpisodeConfig(time_limit=20))
+    assert len(segs) == 1 and segs[0].meta["type"] == "A"

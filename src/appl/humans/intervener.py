@@ -1,0 +1,140 @@
+"""A simulated human who intervenes (APPLI, seed Sec. 5.1): watches the robot under a parameter policy,
+takes over when it fails or is clearly suboptimal, resets it to where the problem began and drives a short
+teleoperated segment, which is recorded as an intervention.
+
+Triggers (all configurable):
+  Type A, failure: the real footprint nearly touches an obstacle (clearance < `collision_margin`), the robot is
+  stuck (less than `stuck_progress` m of progress along the person's path in `stuck_seconds`), or a move_base
+  recovery behaviour runs.
+  Type B, suboptimal: the robot is much slower than the clearance allows (below `slow_ratio` of the speed the
+  person would drive there, for `slow_seconds`), or its motion is jerky (`jerk_flips` sign changes of the
+  angular command within 2 s).
+On a trigger the robot is put back where it was `lookback` seconds earlier (standing still), the person drives
+`segment_seconds`, then control returns to the policy.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from appl.datasets.interaction import Segment, SegmentRecorder
+from appl.episode.runner import EpisodeConfig, Simulation
+from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
+from appl.policies.base import ParameterPolicy
+from appl.world.world import World
+
+
+@dataclass
+class InterventionRules:
+    collision_margin: float = 0.03
+    stuck_progress: float = 0.3
+    stuck_seconds: float = 6.0
+    slow_ratio: float = 0.4
+    slow_seconds: float = 4.0
+    jerk_flips: int = 6
+    lookback: float = 3.0
+    segment_seconds: float = 6.0
+    type_b: bool = True  # False: only imperative (Type A) interventions
+    max_interventions: int = 10
+
+
+class SimulatedIntervener:
+    def __init__(self, world: World, traits: HumanTraits | None = None, rules: InterventionRules | None = None,
+                 seed: int = 0):
+        self.world = world
+        self.rules = rules or InterventionRules()
+        self.teleop = SimulatedTeleoperator(world, traits, seed)
+
+    def _progress(self, x: float, y: float) -> float:
+        tp = self.teleop
+        i = int(np.argmin(np.hypot(tp.path[:, 0] - x, tp.path[:, 1] - y)))
+        return float(tp._s[i])
+
+    def watch(self, policy: ParameterPolicy, seed: int = 0, config: EpisodeConfig | None = None
+              ) -> tuple[list[Segment], object]:
+        """Run `policy` with this person watching. Returns the recorded interventions and the episode result."""
+        r = self.rules
+        cfg = config or EpisodeConfig()
+        sim = Simulation(self.world, seed, cfg, policy.space)
+        policy.reset()
+        hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
+        history: deque[tuple[float, float, float, float, float]] = deque()  # t, x, y, yaw, progress
+        cmds: deque[tuple[float, float]] = deque()
+        slow_since: float | None = None
+        segments: list[Segment] = []
+        next_policy = 0.0
+        while not sim.done and len(segments) < r.max_interventions:
+            if sim.t + 1e-9 >= next_policy:
+                sim.set_params(policy(sim.observe()))
+                next_policy += cfg.policy_period
+            sim.tick()
+            if sim.done:
+                break
+            s = sim.robot.state
+            t = sim.t
+            prog = self._progress(s.x, s.y)
+            history.append((t, s.x, s.y, s.yaw, prog))
+            while history and history[0][0] < t - max(r.stuck_seconds, r.lookback) - 1:
+                history.popleft()
+            cmds.append((t, sim.cmd[1]))
+            while cmds and cmds[0][0] < t - 2.0:
+                cmds.popleft()
+            kind = None
+            if sim.geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.2) < r.collision_margin:
+                kind = "A"
+            elif sim.nav.active_recovery is not None:
+                kind = "A"
+            else:
+                old = [h for h in history if h[0] <= t - r.stuck_seconds]
+                if old and prog - old[-1][4] < r.stuck_progress:
+                    kind = "A"
+            if kind is None and r.type_b:
+                want, _ = self.teleop.decide(np.array([s.x, s.y, s.yaw]))
+                slow_since = (slow_since if slow_since is not None else t) if s.v < r.slow_ratio * want else None
+                w = np.array([c[1] for c in cmds])
+                flips = int(np.sum(np.diff(np.sign(w[np.abs(w) > 0.05])) != 0)) if len(w) > 2 else 0
+                if (slow_since is not None and t - slow_since >= r.slow_seconds) or flips >= r.jerk_flips:
+                    kind = "B"
+            if kind is None:
+                continue
+            back = [h for h in history if h[0] <= t - r.lookback]
+            reset = back[-1] if back else history[0]
+            segments.append(self._take_over(sim, kind, reset, seed + len(segments)))
+            history.clear()
+            cmds.clear()
+            slow_since = None
+        return segments, sim.result()
+
+    def _take_over(self, sim: Simulation, kind: str, reset: tuple, seed: int) -> Segment:
+        """Reset the robot to `reset` and let the person drive for `segment_seconds`; record it."""
+        _, x, y, yaw, _ = reset
+        st = sim.robot.state
+        st.x, st.y, st.yaw, st.v, st.w = x, y, yaw, 0.0, 0.0
+        sim.robot._v = sim.robot._w = 0.0
+        sim.scan = None
+        tp = self.teleop
+        tp._progress = self._progress(x, y)
+        tp._queue.clear()
+        tp._current = (0.0, 0.0)
+        rec = SegmentRecorder("intervention", {"type": kind, "world": self.world.name, "reset_state": [x, y, yaw],
+                                               "t": sim.t, "nav_bounds": list(self.world.bounds), "seed": seed})
+        t_end = sim.t + self.rules.segment_seconds
+        while not sim.done and sim.t < t_end:
+            scan = sim.sense().copy()
+            pose = sim.pose()
+            vel = np.array([sim.robot.state.v, sim.robot.state.w])
+            cmd = tp.command(sim.t, pose, vel)
+            t = sim.t
+            sim.tick(cmd)
+            rec.add(t, scan, pose, vel, cmd, self.world.goal, sim.nav.plan)
+        return rec.segment()
+
+
+def collect_interventions(world: World, policy: ParameterPolicy, intervener: SimulatedIntervener, seed: int = 0,
+                          config: EpisodeConfig | None = None) -> list[Segment]:
+    segments, _ = intervener.watch(policy, seed, config)
+    return segments
+
