@@ -151,8 +151,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    if args.name != "applr":
-        raise CliError(f"unknown experiment {args.name!r}; known: applr")
+    args.out = args.out or f"runs/experiment-{args.name}"
+    if args.name == "appld":
+        from appl.experiments.appld import run_appld_experiment
+
+        run_appld_experiment(Path(args.out), quick=args.quick, workers=args.workers,
+                             trials=args.trials if args.trials != 40 else None)
+        return 0
     from appl.experiments.applr import run_applr_experiment
 
     run_applr_experiment(Path(args.out), policy=args.policy, trials=args.trials, steps=args.steps, quick=args.quick,
@@ -236,14 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
     common(t)
     t.set_defaults(func=cmd_train)
 
-    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: seed Sec. 7 tables and figure)")
-    x.add_argument("name", choices=["applr"])
+    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: seed Sec. 7; appld: Sec. 4.2)")
+    x.add_argument("name", choices=["applr", "appld"])
     x.add_argument("--policy", metavar="FILE", help="evaluate this policy file instead of training one")
     x.add_argument("--trials", type=int, default=40, help="trials per world (seed: 40)")
     x.add_argument("--steps", type=int, default=40_000, help="training steps when no --policy is given")
     x.add_argument("--workers", type=int, default=None)
     x.add_argument("--quick", action="store_true", help="tiny training and evaluation (CI)")
-    x.add_argument("--out", default="runs/experiment-applr")
+    x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)
     x.set_defaults(func=cmd_experiment)
 

@@ -1,0 +1,76 @@
+"""`appl experiment appld`: the seed's APPLD experiment (Sec. 4.2) on a chained course.
+
+A simulated demonstrator drives the course once (the demonstration); APPLD learns a parameter library from it
+(CHAMP contexts, BC per context, classifier); a "no context" baseline clones one parameter set on the whole
+demonstration. Then, under the physical-course protocol (five trials): the default planner, the no-context set,
+APPLD, and the demonstrator itself (five more drives), traversal time mean and std with Welch t-tests.
+
+--quick: a two-region course, tiny CMA-ES budgets, two trials (exercises the pipeline for CI).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+from pathlib import Path
+
+import numpy as np
+
+from appl.episode.runner import EpisodeConfig
+from appl.eval.policyspec import PolicySpec, fixed_spec
+from appl.eval.protocols import get_protocol
+from appl.eval.report import write_report
+from appl.eval.runner import evaluate
+from appl.humans.record import record_drive
+from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
+from appl.learners.appld import APPLDConfig, learn_appld
+from appl.learners.bc import CMAConfig, clone_parameters
+from appl.meta import write_json_atomic
+from appl.nav.params import APPL_SPACE
+from appl.world.courses import load_course, make_course
+
+
+def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
+                         trials: int | None = None) -> Path:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    world = make_course(["open", "corridor"], seed=seed) if quick else load_course("appld", seed=seed)
+    course_spec = "course:open+corridor" if quick else "course:appld"
+    traits = HumanTraits()
+    cfg = EpisodeConfig(time_limit=200.0)
+    demo, outcome = record_drive(world, SimulatedTeleoperator(world, traits, seed).command, seed, cfg)
+    if outcome != "success":
+        raise RuntimeError(f"the simulated demonstrator did not finish the course ({outcome}); check the course")
+    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=30, workers=workers or 0)
+    appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100)
+    policy, info = learn_appld(demo, appld_cfg)
+    policy_path = policy.save(out / "appld.pt")
+    theta_all, loss_all, _ = clone_parameters(demo, APPL_SPACE, cma)
+    protocol = get_protocol("physical-course")
+    n_trials = trials or (2 if quick else protocol.trials)
+    protocol = dataclasses.replace(protocol, seed=seed)
+    specs = [fixed_spec("default"), fixed_spec("no-context", theta_all),
+             PolicySpec("appld", "library", {"path": str(policy_path.resolve())}, "appl.eval.policyspec")]
+    run = evaluate(specs, protocol, worlds_spec=course_spec, trials=n_trials, workers=workers, out_dir=out / "eval")
+    report = write_report(run, baseline="default", gallery=0 if quick else 2)
+    # the demonstrator itself, same course, fresh drives
+    demo_times = []
+    for k in range(n_trials):
+        seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
+                               cfg)
+        demo_times.append(seg.meta["time"] if oc == "success" else protocol.time_limit)
+    summary = json.loads((run / "summary.json").read_text())
+    rows = {e["policy"]: e for e in summary["policy_table"]}
+    table = {"demonstrator": {"mean": statistics.mean(demo_times), "std": float(np.std(demo_times, ddof=1))
+                              if len(demo_times) > 1 else 0.0, "times": demo_times}}
+    for name, e in rows.items():
+        table[name] = {"mean": e["mean_time"], "success_rate": e["success_rate"]}
+    result = {"contexts": info["contexts"], "learning_seconds": info["seconds"], "bc_loss_no_context": loss_all,
+              "table": table, "report": str(report)}
+    write_json_atomic(out / "appld_experiment.json", result)
+    print(f"APPLD: {len(info['contexts'])} contexts, learning took {info['seconds']['total']:.0f} s")
+    for name, e in table.items():
+        print(f"  {name:14s} mean traversal time {e['mean']:.1f} s")
+    print(f"report: {report}")
+    return report
