@@ -152,6 +152,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     args.out = args.out or f"runs/experiment-{args.name}"
+    if args.name == "appli":
+        from appl.experiments.appli import run_appli_experiment
+
+        run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
+                             trials=args.trials if args.trials != 40 else None)
+        return 0
     if args.name == "appld":
         from appl.experiments.appld import run_appld_experiment
 
@@ -241,8 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(t)
     t.set_defaults(func=cmd_train)
 
-    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: seed Sec. 7; appld: Sec. 4.2)")
-    x.add_argument("name", choices=["applr", "appld"])
+    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: Sec. 7, appld: 4.2, appli: 5)")
+    x.add_argument("name", choices=["applr", "appld", "appli"])
     x.add_argument("--policy", metavar="FILE", help="evaluate this policy file instead of training one")
     x.add_argument("--trials", type=int, default=40, help="trials per world (seed: 40)")
     x.add_argument("--steps", type=int, default=40_000, help="training steps when no --policy is given")
