@@ -1,0 +1,23 @@
+"""The experiments' --quick forms run end to end (the full runs are the same code with real budgets)."""
+
+import json
+
+import pytest
+
+from appl.cli import main
+
+
+@pytest.mark.parametrize("name", ["appld", "appli"])
+def test_quick_experiment_writes_its_reports(name, tmp_path):
+    assert main(["experiment", name, "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
+    reports = list(tmp_path.rglob("report.md"))
+    assert reports and all(r.stat().st_size > 500 for r in reports)
+    if name == "appld":
+        res = json.loads((tmp_path / "appld_experiment.json").read_text())
+        assert {"default", "no-context", "appld", "demonstrator"} <= set(res["table"])
+
+
+def test_quick_applr_experiment_trains_and_evaluates(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    assert main(["experiment", "applr", "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "train" / "policy.pt").exists() and (tmp_path / "eval" / "report.md").exists()
