@@ -99,3 +99,23 @@ def test_type_a_intervention_when_stuck():
                                                             segment_seconds=2.0, max_interventions=1), seed=0)
     segs, _ = person.watch(crawl, seed=0, config=EpisodeConfig(time_limit=20))
     assert len(segs) == 1 and segs[0].meta["type"] == "A"
+
+
+def test_keyboard_driver_records_what_the_keys_say():
+    from appl.humans.keyboard import drive_with_keys
+
+    w = make_course(["open"], seed=0)
+    keys = iter(["w"] * 5 + [""] * 40 + ["a", ""] + [""] * 10 + ["q"])
+    seg, outcome = drive_with_keys(w, keys, seed=0, realtime=False)
+    assert outcome == "stopped" and len(seg) > 40
+    assert np.isclose(seg.action[10, 0], 0.5) and np.isclose(seg.action[-1, 1], 0.3)
+    assert seg.pose[-1, 0] > seg.pose[0, 0] + 0.5
+
+
+def test_record_cli_appends_to_a_dataset(tmp_path):
+    from appl.cli import main
+
+    out = tmp_path / "d.appldata"
+    assert main(["record", "course:open+corridor", "--driver", "teleop", "--out", str(out)]) == 0
+    assert main(["record", "course:open+corridor", "--driver", "teleop", "--seed", "1", "--out", str(out)]) == 0
+    assert len(InteractionDataset(out)) == 2

@@ -171,6 +171,36 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from appl.datasets.interaction import InteractionDataset
+    from appl.world.registry import resolve_worlds
+
+    worlds = resolve_worlds(args.world, barn_root=args.barn)
+    if len(worlds) != 1:
+        raise CliError(f"'record' needs one world; {args.world!r} gives {len(worlds)}")
+    world = worlds[0]
+    if args.driver == "keyboard":
+        if not sys.stdin.isatty():
+            raise CliError("the keyboard driver needs a terminal; use --driver teleop for a simulated person")
+        from appl.humans.keyboard import drive_with_keys, terminal_keys
+
+        print("keys: w/s faster/slower, a/d left/right, x straight, space stop, q finish")
+        seg, outcome = drive_with_keys(world, terminal_keys(), args.kind, args.seed,
+                                       status=lambda m: print(m, end="", flush=True))
+        print()
+    else:
+        from appl.humans.record import record_drive
+        from appl.humans.teleop import SimulatedTeleoperator
+
+        seg, outcome = record_drive(world, SimulatedTeleoperator(world, seed=args.seed).command, args.seed,
+                                    kind="demonstration")
+    ds = InteractionDataset(args.out, laser={"beams": seg.scan.shape[1]}, create=True)
+    i = ds.append(seg)
+    print(f"{world.name}: {outcome} after {seg.meta.get('time', 0):.1f} s; segment {i} ({len(seg)} steps) "
+          f"appended to {args.out}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from appl.demo import run_demo
 
@@ -246,6 +276,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the environments as Ray actors: alone for a local Ray, 'auto' or HOST:PORT for a cluster")
     common(t)
     t.set_defaults(func=cmd_train)
+
+    rc = sub.add_parser("record", help="drive a world yourself (keyboard) or with a simulated person; record it")
+    rc.add_argument("world", help="one world, e.g. course:appld, barn:12")
+    rc.add_argument("--driver", choices=["keyboard", "teleop"], default="keyboard")
+    rc.add_argument("--kind", choices=["demonstration", "intervention"], default="demonstration")
+    rc.add_argument("--seed", type=int, default=0)
+    rc.add_argument("--out", default="runs/demo.appldata", help="dataset folder (appended to; created if new)")
+    common(rc)
+    rc.set_defaults(func=cmd_record)
 
     x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: Sec. 7, appld: 4.2, appli: 5)")
     x.add_argument("name", choices=["applr", "appld", "appli"])
