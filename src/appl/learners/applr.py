@@ -255,3 +255,30 @@ def plot_learning_curve(out: str | Path) -> Path | None:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def export_policy(run_dir: str | Path, out: str | Path | None = None) -> Path:
+    """Write the actor of a run's latest checkpoint as a deployable policy file (also while training runs)."""
+    import warnings
+
+    from stable_baselines3 import TD3
+
+    from appl.nav.params import APPL_SPACE
+    from appl.policies.neural import NeuralPolicy, mlp
+
+    run_dir = Path(run_dir)
+    ckpt = run_dir / "checkpoint.zip"
+    if not ckpt.exists():
+        raise FileNotFoundError(f"{ckpt} not found: the run has not written a checkpoint yet")
+    cfg = json.loads((run_dir / "config.json").read_text())["applr"]
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*n_steps.*")
+        model = TD3.load(ckpt, device="cpu")
+    dim = model.action_space.shape[0]
+    net = mlp(model.observation_space.shape[0], tuple(cfg["net_arch"]), dim)
+    net.load_state_dict(model.actor.mu.state_dict())
+    state = json.loads((run_dir / "state.json").read_text()) if (run_dir / "state.json").exists() else {}
+    meta = {"algorithm": "TD3 (stable-baselines3)", "steps": int(model.num_timesteps),
+            "wall_seconds": state.get("wall_seconds"), "config": cfg, "exported_from": str(ckpt)}
+    policy = NeuralPolicy(net, APPL_SPACE, 2.0, 720, 1.0, tuple(cfg["net_arch"]), meta, name="applr")
+    return policy.save(out or run_dir / "policy.pt")
