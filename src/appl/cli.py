@@ -92,13 +92,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     name = world.name.replace(":", "_").replace("/", "_")
     png = render_run(out / f"{name}_seed{args.seed}.png", world, res, res.stack.global_, res.stack.plan,
                      res.stack.padded, space.names)
-    import os
-    import tempfile
+    import io
 
-    fd, tmp = tempfile.mkstemp(suffix=".npz", dir=out)
-    os.close(fd)
-    np.savez_compressed(tmp, **res.log)
-    os.replace(tmp, out / f"{name}_seed{args.seed}_log.npz")
+    from appl.meta import write_bytes_atomic
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **res.log)
+    write_bytes_atomic(out / f"{name}_seed{args.seed}_log.npz", buf.getvalue())
     write_json_atomic(out / f"{name}_seed{args.seed}.json",
                       {"result": res.summary(), "recoveries": res.recovery_log, "params": space.as_dict(theta),
                        **run_record(cfg, {"seed": args.seed})})

@@ -21,13 +21,13 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from appl.meta import write_bytes_atomic
 
 FORMAT = "appl-interaction"
 VERSION = 1
@@ -130,19 +130,6 @@ class SegmentRecorder:
         return seg
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 class InteractionDataset:
     """A folder of segments with an index. `append` never touches earlier segments."""
 
@@ -174,7 +161,7 @@ class InteractionDataset:
         return idx
 
     def _write_index(self) -> None:
-        _atomic_write_bytes(self.index_path, (json.dumps(self.index, indent=1) + "\n").encode())
+        write_bytes_atomic(self.index_path, (json.dumps(self.index, indent=1) + "\n").encode())
 
     def __len__(self) -> int:
         return len(self.index["segments"])
@@ -189,7 +176,7 @@ class InteractionDataset:
         buf = io.BytesIO()
         np.savez_compressed(buf, **{k: getattr(seg, k) for k in ARRAYS})
         data = buf.getvalue()
-        _atomic_write_bytes(self.root / name, data)
+        write_bytes_atomic(self.root / name, data)
         self.index["segments"].append({"file": name, "kind": seg.kind, "n": len(seg),
                                        "sha256": hashlib.sha256(data).hexdigest(), "meta": seg.meta})
         self._write_index()

@@ -230,31 +230,25 @@ register_policy_kind("fixed", _build_fixed, lambda name, arg: _parse_fixed(name,
                      help="a fixed parameter set: fixed:FILE[:P=V,...] or fixed:P=V,...")
 
 
-def _build_neural(spec: PolicySpec) -> ParameterPolicy:
-    from appl.policies.neural import NeuralPolicy  # torch is imported only when a neural policy is used
+def _file_builder(loader: str) -> Builder:
+    """A builder that loads the policy file of the spec with `module:Class.load` (imported when used)."""
+    def build(spec: PolicySpec) -> ParameterPolicy:
+        import importlib
 
-    try:
-        pol = NeuralPolicy.load(spec.data["path"])
-    except ParamError as exc:
-        raise EvalError(str(exc)) from None
-    pol.name = spec.name
-    return pol
+        mod, cls = loader.split(":")
+        try:
+            pol = getattr(importlib.import_module(mod), cls).load(spec.data["path"])
+        except ParamError as exc:
+            raise EvalError(str(exc)) from None
+        pol.name = spec.name
+        return pol
+
+    build.__module__ = __name__
+    return build
 
 
-register_policy_kind("neural", _build_neural,
+# torch is imported only when a learned policy is used
+register_policy_kind("neural", _file_builder("appl.policies.neural:NeuralPolicy"),
                      help="a learned neural parameter policy file (APPLR): neural:policy.pt")
-
-
-def _build_library(spec: PolicySpec) -> ParameterPolicy:
-    from appl.policies.library import ParameterLibraryPolicy
-
-    try:
-        pol = ParameterLibraryPolicy.load(spec.data["path"])
-    except ParamError as exc:
-        raise EvalError(str(exc)) from None
-    pol.name = spec.name
-    return pol
-
-
-register_policy_kind("library", _build_library,
+register_policy_kind("library", _file_builder("appl.policies.library:ParameterLibraryPolicy"),
                      help="a parameter library with its context predictor (APPLD, APPLI): library:policy.pt")

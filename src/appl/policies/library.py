@@ -9,8 +9,6 @@ File format (torch.save dict, atomic): format "appl-policy", version 1, kind "li
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,7 @@ from appl.learners.context import (
 )
 from appl.nav.params import ParamError, ParamSpace
 from appl.policies.base import MetaObservation
-from appl.policies.neural import FORMAT, VERSION, space_from_dict, space_to_dict
+from appl.policies.neural import FORMAT, VERSION, save_blob, space_from_dict, space_to_dict
 
 
 class ParameterLibraryPolicy:
@@ -79,15 +77,7 @@ class ParameterLibraryPolicy:
                 "space": space_to_dict(self.space), "library": {str(c): th.tolist() for c, th in self.library.items()},
                 "classifier": {"arch": arch, "n_in": int(n_in), "k": int(k), "state_dict": self.net.state_dict()},
                 "epsilon_u": self.epsilon_u, "window": self.window, "meta": self.meta}
-        fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
-        os.close(fd)
-        try:
-            torch.save(blob, tmp)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-        return path
+        return save_blob(blob, path)
 
     @classmethod
     def load(cls, path: str | Path, space: ParamSpace | None = None) -> ParameterLibraryPolicy:

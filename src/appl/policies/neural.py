@@ -9,8 +9,7 @@ Loading a file made for another Theta is an error that names the difference.
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
@@ -18,11 +17,19 @@ import torch
 from torch import nn
 
 from appl.envs.meta_env import encode_observation
+from appl.meta import write_bytes_atomic
 from appl.nav.params import APPL_SPACE, Param, ParamError, ParamSpace
 from appl.policies.base import MetaObservation
 
 FORMAT = "appl-policy"
 VERSION = 1
+
+
+def save_blob(blob: dict, path: str | Path) -> Path:
+    """torch.save a policy dict atomically."""
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    return write_bytes_atomic(path, buf.getvalue())
 
 
 def space_to_dict(space: ParamSpace) -> dict:
@@ -81,15 +88,7 @@ class NeuralPolicy:
                 "obs": {"scan_cap": self.scan_cap, "beams": self.beams,
                         "local_goal_lookahead": self.local_goal_lookahead},
                 "arch": list(self.arch), "state_dict": self.net.state_dict(), "meta": self.meta}
-        fd, tmp = tempfile.mkstemp(suffix=".tmp", dir=path.parent)
-        os.close(fd)
-        try:
-            torch.save(blob, tmp)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-        return path
+        return save_blob(blob, path)
 
     @classmethod
     def load(cls, path: str | Path, space: ParamSpace | None = None) -> NeuralPolicy:

@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from appl.meta import write_text_atomic
 from appl.world.validate import world_problems
 from appl.world.world import Pose2D, World, WorldError
 
@@ -75,16 +74,7 @@ def save_world(world: World, path: str | Path) -> Path:
         text = json.dumps(doc, indent=1) + "\n"
     else:
         text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)
     return path
 
 

@@ -11,14 +11,13 @@ extra YAML keys `appl_start: [x, y, yaw]` and `appl_goal: [x, y]`.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from appl.meta import write_bytes_atomic
 from appl.world.validate import rasterize
 from appl.world.world import Pose2D, World, WorldError
 
@@ -194,19 +193,6 @@ def load_ros_map(yaml_path: str | Path, start: Pose2D | None = None, goal: tuple
     return World(f"map:{path.stem}", np.zeros((0, 3)), segments, start, (float(goal[0]), float(goal[1])), meta=meta)
 
 
-def _atomic_write(path: Path, payload: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_ros_map(world: World, yaml_path: str | Path, resolution: float = 0.05, margin: float = 1.0) -> Path:
     """Rasterise `world` into <stem>.pgm + the YAML (with appl_start/appl_goal); returns the image path."""
     path = Path(yaml_path)
@@ -214,10 +200,10 @@ def save_ros_map(world: World, yaml_path: str | Path, resolution: float = 0.05, 
     img = np.where(occ[::-1], OCCUPIED_VALUE, FREE_VALUE).astype(np.uint8)
     header = f"P5\n# appl world {world.name}\n{img.shape[1]} {img.shape[0]}\n255\n".encode()
     image = path.with_suffix(".pgm")
-    _atomic_write(image, header + img.tobytes())
+    write_bytes_atomic(image, header + img.tobytes())
     doc = {"image": image.name, "resolution": float(resolution), "origin": [float(x0), float(y0), 0.0],
            "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196, "mode": "trinary",
            "appl_start": [world.start.x, world.start.y, world.start.yaw],
            "appl_goal": [float(world.goal[0]), float(world.goal[1])]}
-    _atomic_write(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None).encode())
+    write_bytes_atomic(path, yaml.safe_dump(doc, sort_keys=False, default_flow_style=None).encode())
     return image
