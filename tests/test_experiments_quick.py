@@ -21,3 +21,9 @@ def test_quick_applr_experiment_trains_and_evaluates(tmp_path):
     pytest.importorskip("stable_baselines3")
     assert main(["experiment", "applr", "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "train" / "policy.pt").exists() and (tmp_path / "eval" / "report.md").exists()
+
+
+def test_main_job_quick(tmp_path, capsys):
+    assert main(["demo", "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "default" in out and "appld-open-space" in out and (tmp_path / "report.md").exists()

@@ -204,7 +204,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from appl.demo import run_demo
 
-    run_demo(out=Path(args.out), n_worlds=args.worlds, seed=args.seed, quick=args.quick)
+    run_demo(out=Path(args.out), n_worlds=args.worlds, seed=args.seed, quick=args.quick, workers=args.workers)
     return 0
 
 
@@ -223,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--worlds", type=int, default=6, help="number of generated worlds (default 6)")
     d.add_argument("--seed", type=int, default=0, help="seed of the worlds and trials")
     d.add_argument("--quick", action="store_true", help="fewer, shorter trials (for CI)")
+    d.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     d.set_defaults(func=cmd_demo)
 
     from appl.world.registry import list_world_sources
