@@ -80,6 +80,11 @@ def test_a_neural_policy_runs_through_the_evaluation_harness(tmp_path):
                    workers=1, out_dir=tmp_path / "run", progress=False)
     rows = read_rows(run / "rows.csv").rows
     assert sorted(r["policy"] for r in rows) == ["default", "learned"]
+    from appl.cli import main
+
+    assert main(["run", "gen:seed=1", "--policy", f"learned=neural:{path}", "--time-limit", "5", "--out",
+                 str(tmp_path / "one")]) == 0
+    assert (tmp_path / "one" / "gen_1_seed0.png").exists()
 
 
 def test_distributed_rollouts_on_a_local_ray_cluster(tmp_path):

@@ -85,9 +85,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     if len(worlds) != 1:
         raise CliError(f"'run' needs one world; {args.world!r} gives {len(worlds)} (try e.g. barn:12)")
     world = worlds[0]
-    theta = parse_params(space, args.params, args.set)
-    cfg = EpisodeConfig(time_limit=args.time_limit, goal_radius=args.goal_radius)
-    res = run_episode(world, FixedPolicy(theta, space), seed=args.seed, config=cfg)
+    if args.policy:
+        from appl.eval.policyspec import build_policy, parse_policy_arg
+
+        policy = build_policy(parse_policy_arg(args.policy, space))
+        space = policy.space
+        theta = space.default
+    else:
+        theta = parse_params(space, args.params, args.set)
+        policy = FixedPolicy(theta, space)
+    cfg = EpisodeConfig(time_limit=args.time_limit, goal_radius=args.goal_radius, policy_period=args.period)
+    res = run_episode(world, policy, seed=args.seed, config=cfg)
     out = Path(args.out)
     name = world.name.replace(":", "_").replace("/", "_")
     png = render_run(out / f"{name}_seed{args.seed}.png", world, res, res.stack.global_, res.stack.plan,
@@ -100,7 +108,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     np.savez_compressed(buf, **res.log)
     write_bytes_atomic(out / f"{name}_seed{args.seed}_log.npz", buf.getvalue())
     write_json_atomic(out / f"{name}_seed{args.seed}.json",
-                      {"result": res.summary(), "recoveries": res.recovery_log, "params": space.as_dict(theta),
+                      {"result": res.summary(), "recoveries": res.recovery_log,
+                       "params": space.as_dict(theta) if not args.policy else args.policy,
                        **run_record(cfg, {"seed": args.seed})})
     s = res.summary()
     print(f"{world.name}: {s['outcome']} in {s['time']:.2f} s, path {s['path_length']:.2f} m, "
@@ -242,6 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--params", metavar="FILE", help="parameter file (YAML/JSON mapping, or a ROS YAML from appl)")
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="override one parameter (repeatable)")
     r.add_argument("--space", default=APPL_SPACE.name, help=f"parameter space (default {APPL_SPACE.name})")
+    r.add_argument("--policy", metavar="SPEC", help="a parameter policy instead of a fixed set, e.g. "
+                   "applr=neural:policy.pt or appld=library:appld.pt (see 'appl evaluate --help')")
+    r.add_argument("--period", type=float, default=1.0, help="seconds between parameter decisions (default 1)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--time-limit", type=float, default=100.0, help="seconds (default 100, BARN Challenge)")
     r.add_argument("--goal-radius", type=float, default=1.0, help="success radius in metres (default 1.0)")
