@@ -46,7 +46,9 @@ def run_demo(out: Path, n_worlds: int = 6, seed: int = 0, quick: bool = False, w
         imp = imp.get("all", imp) if isinstance(imp, dict) else {}
         if imp.get("relative") is not None:
             p = imp.get("p_value")
+            rel = 100 * imp["relative"]
+            how = f"{rel:.1f}% faster" if rel >= 0 else f"{-rel:.1f}% slower"
             print(f"  {name} vs default: mean trial time {imp['method_time']:.1f} s vs {imp['baseline_time']:.1f} s, "
-                  f"{100 * imp['relative']:+.1f}% faster" + (f" (p = {p:.3g} over worlds)" if p is not None else ""))
+                  f"{how}" + (f" (p = {p:.3g} over worlds)" if p is not None else ""))
     print(f"report: {report}")
     return run
