@@ -4,6 +4,7 @@ import numpy as np
 
 from appl.datasets.interaction import SegmentRecorder
 from appl.episode.runner import EpisodeConfig, Simulation
+from appl.humans.record import record_tick
 from appl.learners.bc import CMAConfig, bc_loss, clone_parameters
 from appl.nav.params import APPL_SPACE, Param, ParamSpace
 from appl.world.courses import make_course
@@ -16,11 +17,7 @@ def planner_demonstration(theta, seconds=8.0, seed=0):
     sim.set_params(theta)
     rec = SegmentRecorder("demonstration", {"nav_bounds": list(w.bounds)})
     while not sim.done:
-        scan, pose = sim.sense().copy(), sim.pose()
-        vel = np.array([sim.robot.state.v, sim.robot.state.w])
-        t = sim.t
-        sim.tick()
-        rec.add(t, scan, pose, vel, sim.cmd, w.goal, sim.nav.plan)
+        record_tick(sim, rec, w.goal)  # move_base drives
     return rec.segment()
 
 

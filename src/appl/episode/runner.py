@@ -20,7 +20,7 @@ from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.base import FixedPolicy, MetaObservation, ParameterPolicy
 from appl.robot.geometry import Geometry
 from appl.robot.jackal import Jackal, JackalConfig, RobotState
-from appl.robot.laser import Laser, LaserConfig
+from appl.robot.laser import Laser, LaserConfig, scan_points
 from appl.world.world import World
 
 
@@ -172,13 +172,8 @@ class Simulation:
         s = robot.state
         t = self.t
         pose = self.pose()
-        ok = np.isfinite(scan)
-        ox, oy = self.laser.origin(s.x, s.y, s.yaw)
-        a = self.angles[ok] + s.yaw
-        hits = np.empty((int(ok.sum()), 2))
-        hits[:, 0] = ox + scan[ok] * np.cos(a)
-        hits[:, 1] = oy + scan[ok] * np.sin(a)
-        nav.update_costmaps(t, pose, (ox, oy), hits)
+        sensor_xy, hits = scan_points(cfg.laser, scan, s.x, s.y, s.yaw)
+        nav.update_costmaps(t, pose, sensor_xy, hits)
         if command is None:
             out = nav.control(t, pose, (s.v, s.w))
         else:

@@ -22,6 +22,7 @@ import numpy as np
 
 from appl.datasets.interaction import Segment, SegmentRecorder
 from appl.episode.runner import EpisodeConfig, Simulation
+from appl.humans.record import record_tick
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.policies.base import ParameterPolicy
 from appl.world.world import World
@@ -123,13 +124,7 @@ class SimulatedIntervener:
                                                "t": sim.t, "nav_bounds": list(self.world.bounds), "seed": seed})
         t_end = sim.t + self.rules.segment_seconds
         while not sim.done and sim.t < t_end:
-            scan = sim.sense().copy()
-            pose = sim.pose()
-            vel = np.array([sim.robot.state.v, sim.robot.state.w])
-            cmd = tp.command(sim.t, pose, vel)
-            t = sim.t
-            sim.tick(cmd)
-            rec.add(t, scan, pose, vel, cmd, self.world.goal, sim.nav.plan)
+            record_tick(sim, rec, self.world.goal, tp.command)
         return rec.segment()
 
 

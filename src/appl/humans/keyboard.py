@@ -17,6 +17,7 @@ import numpy as np
 
 from appl.datasets.interaction import Segment, SegmentRecorder
 from appl.episode.runner import EpisodeConfig, Simulation
+from appl.humans.record import record_tick
 from appl.world.world import World
 
 
@@ -83,12 +84,8 @@ def drive_with_keys(world: World, keys: Iterator[str], kind: str = "demonstratio
             drv.key(k)
         if drv.quit:
             break
-        scan = sim.sense().copy()
-        pose = sim.pose()
-        vel = np.array([sim.robot.state.v, sim.robot.state.w])
         t = sim.t
-        sim.tick((drv.v, drv.w))
-        rec.add(t, scan, pose, vel, (drv.v, drv.w), world.goal, sim.nav.plan)
+        scan, pose, vel = record_tick(sim, rec, world.goal, lambda *_: (drv.v, drv.w))
         if status:
             d = float(np.hypot(*(np.array(world.goal) - pose[:2])))
             status(f"\rt {t:6.1f} s  v {vel[0]:5.2f} m/s  w {vel[1]:5.2f} rad/s  goal {d:5.1f} m  "

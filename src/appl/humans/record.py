@@ -13,6 +13,19 @@ from appl.world.world import World
 Driver = Callable[[float, np.ndarray, np.ndarray], tuple[float, float]]
 
 
+def record_tick(sim: Simulation, rec: SegmentRecorder, goal, driver: Driver | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One controller tick driven by `driver(t, pose, vel)` (None: move_base drives), recorded with the scan,
+    odometry, the command that went out and the global plan in force. Returns (scan, pose, vel) of the tick."""
+    scan = sim.sense().copy()
+    pose = sim.pose()
+    vel = np.array([sim.robot.state.v, sim.robot.state.w])
+    t = sim.t
+    sim.tick(None if driver is None else driver(t, pose, vel))
+    rec.add(t, scan, pose, vel, sim.cmd, goal, sim.nav.plan)
+    return scan, pose, vel
+
+
 def record_drive(world: World, driver: Driver, seed: int = 0, config: EpisodeConfig | None = None,
                  kind: str = "demonstration", meta: dict | None = None) -> tuple[Segment, str]:
     """Let `driver(t, pose, vel) -> (v, w)` drive one trial at the controller rate and record every step with
@@ -21,14 +34,7 @@ def record_drive(world: World, driver: Driver, seed: int = 0, config: EpisodeCon
     sim = Simulation(world, seed, config or EpisodeConfig())
     rec = SegmentRecorder(kind, {"world": world.name, "seed": seed, "nav_bounds": list(world.bounds), **(meta or {})})
     while not sim.done:
-        scan = sim.sense().copy()
-        pose = sim.pose()
-        s = sim.robot.state
-        vel = np.array([s.v, s.w])
-        cmd = driver(sim.t, pose, vel)
-        t = sim.t
-        sim.tick(cmd)
-        rec.add(t, scan, pose, vel, cmd, world.goal, sim.nav.plan)
+        record_tick(sim, rec, world.goal, driver)
     seg = rec.segment()
     seg.meta["outcome"] = sim.outcome
     seg.meta["time"] = sim.t_end

@@ -24,7 +24,7 @@ import numpy as np
 from appl.datasets.interaction import Segment
 from appl.nav.move_base import NavConfig, NavigationStack
 from appl.nav.params import APPL_SPACE, ParamSpace
-from appl.robot.laser import LaserConfig
+from appl.robot.laser import LaserConfig, scan_points
 
 
 def segment_bounds(seg: Segment, margin: float = 6.0) -> tuple[float, float, float, float]:
@@ -37,9 +37,8 @@ def replay_commands(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SP
                     laser: LaserConfig | None = None, stale: float = 0.25) -> np.ndarray:
     """The stack's cmd_vel (n, 2) at every recorded step, open loop, with parameters theta."""
     laser = laser or LaserConfig()
-    angles = laser.angles
-    if seg.scan.shape[1] != len(angles):
-        raise ValueError(f"segment has {seg.scan.shape[1]} beams; the laser model has {len(angles)}")
+    if seg.scan.shape[1] != laser.beams:
+        raise ValueError(f"segment has {seg.scan.shape[1]} beams; the laser model has {laser.beams}")
     goal = tuple(seg.goal[0])
     start_yaw = math.atan2(goal[1] - seg.pose[0, 1], goal[0] - seg.pose[0, 0])
     # the recording's own navigation bounds make the replay exact; a real robot's bag falls back to its poses
@@ -49,16 +48,9 @@ def replay_commands(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SP
     last, last_t = (0.0, 0.0), -math.inf
     t0 = float(seg.t[0])
     for i in range(len(seg)):
-        x, y, yaw = seg.pose[i]
-        scan = seg.scan[i]
-        ok = np.isfinite(scan)
-        c, s = math.cos(yaw), math.sin(yaw)
-        ox, oy = x + c * laser.offset_x - s * laser.offset_y, y + s * laser.offset_x + c * laser.offset_y
-        a = angles[ok] + yaw
-        r = scan[ok].astype(np.float64)
-        hits = np.column_stack([ox + r * np.cos(a), oy + r * np.sin(a)])
+        sensor_xy, hits = scan_points(laser, seg.scan[i], *seg.pose[i])
         t = float(seg.t[i]) - t0
-        stack.update_costmaps(t, seg.pose[i], (ox, oy), hits)
+        stack.update_costmaps(t, seg.pose[i], sensor_xy, hits)
         cmd = stack.control(t, seg.pose[i], (float(seg.vel[i, 0]), float(seg.vel[i, 1])))
         if cmd is not None:
             last, last_t = cmd, t

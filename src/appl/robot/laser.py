@@ -35,6 +35,22 @@ class LaserConfig:
         return (self.angle_max - self.angle_min) / max(self.beams - 1, 1)
 
 
+def laser_origin(cfg: LaserConfig, x: float, y: float, yaw: float) -> tuple[float, float]:
+    """World position of the laser mounted on a robot at (x, y, yaw)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return x + c * cfg.offset_x - s * cfg.offset_y, y + s * cfg.offset_x + c * cfg.offset_y
+
+
+def scan_points(cfg: LaserConfig, scan: np.ndarray, x: float, y: float, yaw: float
+                ) -> tuple[tuple[float, float], np.ndarray]:
+    """The laser origin and the (n, 2) world points of the valid returns of `scan` taken at (x, y, yaw)."""
+    ox, oy = laser_origin(cfg, x, y, yaw)
+    ok = np.isfinite(scan)
+    a = cfg.angles[ok] + yaw
+    r = np.asarray(scan[ok], dtype=np.float64)
+    return (ox, oy), np.column_stack([ox + r * np.cos(a), oy + r * np.sin(a)])
+
+
 class Laser:
     def __init__(self, config: LaserConfig, geometry: Geometry, rng: np.random.Generator):
         self.cfg = config
@@ -44,8 +60,7 @@ class Laser:
         self._buf = np.empty(config.beams)
 
     def origin(self, x: float, y: float, yaw: float) -> tuple[float, float]:
-        c, s = math.cos(yaw), math.sin(yaw)
-        return x + c * self.cfg.offset_x - s * self.cfg.offset_y, y + s * self.cfg.offset_x + c * self.cfg.offset_y
+        return laser_origin(self.cfg, x, y, yaw)
 
     def scan(self, x: float, y: float, yaw: float) -> np.ndarray:
         """Ranges in the laser frame (angle 0 = robot heading)."""
