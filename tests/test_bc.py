@@ -1,6 +1,7 @@
 """Behaviour cloning of planner parameters: the replay is exact, and CMA-ES finds the demonstrator's set."""
 
 import numpy as np
+import pytest
 
 from appl.datasets.interaction import SegmentRecorder
 from appl.episode.runner import EpisodeConfig, Simulation
@@ -35,3 +36,22 @@ def test_cma_es_recovers_a_known_parameter_set():
     theta, loss, hist = clone_parameters(seg, space, CMAConfig(popsize=6, maxiter=8, workers=1, seed=0))
     assert hist[-1] <= hist[0] and loss < 0.02
     assert abs(theta[0] - target[0]) < 0.15
+
+
+def test_ray_backend_gives_the_local_result():
+    ray = pytest.importorskip("ray")
+    seg = planner_demonstration(APPL_SPACE.validate({"max_vel_x": 1.0}, "raise"), seconds=3.0)
+    space = ParamSpace((Param("max_vel_x", 0.2, 2.0, 0.5),), name="one")
+    local = clone_parameters(seg, space, CMAConfig(popsize=4, maxiter=2, workers=1, seed=3))
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    try:
+        remote = clone_parameters(seg, space, CMAConfig(popsize=4, maxiter=2, seed=3, backend="ray"))
+    finally:
+        ray.shutdown()
+    assert np.allclose(local[0], remote[0]) and local[2] == remote[2]
+
+
+def test_unknown_cma_backend_is_a_clear_error():
+    seg = planner_demonstration(APPL_SPACE.default, seconds=1.0)
+    with pytest.raises(ValueError, match="unknown CMA-ES backend"):
+        clone_parameters(seg, APPL_SPACE, CMAConfig(backend="mpi"))

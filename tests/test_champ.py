@@ -39,3 +39,17 @@ def test_bad_signals_are_rejected():
         champ(np.array([0.0, np.nan, 1.0, 2.0]))
     with pytest.raises(ValueError, match="at least"):
         champ(np.array([1.0]), ChampParams(min_seg_len=2))
+
+
+def test_ruptures_option_recovers_the_same_changepoints():
+    pytest.importorskip("ruptures")
+    from appl.learners.champ import segment_ruptures
+
+    rng = np.random.default_rng(0)
+    cps = [0, 60, 140, 200, 290]
+    levels = [(0.0, 0.1), (1.0, 0.1), (1.0, 0.6), (-0.5, 0.2)]
+    y = np.concatenate([rng.normal(m, s, (b - a, 2)) for (a, b), (m, s) in zip(zip(cps[:-1], cps[1:]), levels)])
+    spans = segment_ruptures(y, min_size=10)
+    assert len(spans) == 4 and spans[0][0] == 0 and spans[-1][1] == len(y) - 1
+    for true, (start, _) in zip(cps[1:-1], spans[1:]):
+        assert abs(true - start) <= 5

@@ -165,7 +165,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from appl.experiments.appli import run_appli_experiment
 
         run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
-                             trials=args.trials if args.trials != 40 else None)
+                             trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,
+                             barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn)
         return 0
     if args.name == "appld":
         from appl.experiments.appld import run_appld_experiment
@@ -306,6 +307,11 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--steps", type=int, default=40_000, help="training steps when no --policy is given")
     x.add_argument("--workers", type=int, default=None)
     x.add_argument("--quick", action="store_true", help="tiny training and evaluation (CI)")
+    x.add_argument("--barn-worlds", default=None, metavar="SPEC",
+                   help="appli: BARN worlds of the 7-variant study (default barn:all, as the seed)")
+    x.add_argument("--barn-trials", type=int, default=None, metavar="N",
+                   help="appli: trials per BARN world (default 12, as the seed)")
+    x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
     x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)
     x.set_defaults(func=cmd_experiment)

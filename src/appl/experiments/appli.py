@@ -1,39 +1,154 @@
-"""`appl experiment appli`: the seed's Table "APPLI Traversal Time" (Sec. 5.2.1) on simulated courses.
+"""`appl experiment appli`: the seed's APPLI experiments (Sec. 5.2).
 
-A simulated person watches the default planner on the training course and intervenes: only imperatively
-(Type A), or also when it is clearly suboptimal (Type A + B); a full demonstration of the course is recorded too.
-APPLI learns a parameter library from each data set (one context per intervention, EDL classifier, confidence
-rule); the full demonstration is learned with APPLD. All are evaluated under the physical-course protocol on the
-training course and on an unseen course with the same kinds of region in another order.
+1. Interaction on the training course. A simulated person watches the default planner and intervenes only
+   imperatively (Type A), or also when it is clearly suboptimal (Type A + B); the same person also drives the
+   whole course once (the full demonstration D), which is segmented manually: one context per course region,
+   as the seed's "APPLI learned with a full demonstration (basically APPLD enhanced by manual context
+   segmentation and the confidence measure)".
+2. Learning. APPLI on each data set: one context per intervention (per region for D), BC per context (CMA-ES),
+   the EDL classifier. Each library is saved twice: with the confidence rule (epsilon_u = 0.8, "+c") and
+   without it (epsilon_u = 0: the classifier's context is always used, the default never comes back).
+3. The seed's Table "APPLI Traversal Time": Default, Type A, Type A+B, Full Demo (all with confidence), under
+   the physical-course protocol on the training course and on an unseen course with the same kinds of region in
+   another order; mean +- std over trials and Welch t-tests against the default.
+4. The seed's BARN study (Fig. "Normalized Performance" and the 7-variant table): (A), DWA, (A+c), (A+B+D+c),
+   (A+B+D), (A+B+c), (A+B) on BARN worlds under the applr-paper protocol, the % of worlds where method 1 is
+   significantly worse than method 2 (per-world Welch, p < 0.05), normalised times, improvements over DWA.
+   The seed ran all 300 worlds x 12 trials; `--barn-worlds` / `--barn-trials` set a smaller budget.
 
-Not here yet: the seed's 7-variant table on BARN ((A), DWA, (A+c), (A+B+D+c), ...).
---quick: short courses, tiny CMA-ES budgets, two trials.
+Learned libraries are kept in the output folder and reused when the experiment is run again (delete them to
+learn anew); every evaluation resumes from its rows.csv.
+
+--quick: short courses, tiny CMA-ES budgets, two trials, two BARN (or generated) worlds: exercises the whole
+pipeline for CI, it does not reproduce the numbers.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import json
+import time
 from pathlib import Path
 
+import numpy as np
+
+from appl.datasets.interaction import Segment
 from appl.episode.runner import EpisodeConfig
 from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import write_report
 from appl.eval.runner import evaluate
+from appl.eval.stats import welch
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
-from appl.learners.appld import APPLDConfig, learn_appld
+from appl.learners.appld import sub_segment
 from appl.learners.appli import APPLIConfig, learn_appli
 from appl.learners.bc import CMAConfig
+from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
-from appl.world.courses import COURSES, make_course
+from appl.policies.library import ParameterLibraryPolicy
+from appl.world.courses import COURSES, make_course, region_at
+from appl.world.world import World, WorldError
+
+# the seed's column order of the BARN table; DWA is the default planner
+BARN_ORDER = ["A", "dwa", "A+c", "A+B+D+c", "A+B+D", "A+B+c", "A+B"]
+
+
+def segment_by_region(demo: Segment, world: World, min_steps: int = 20) -> list[Segment]:
+    """The manual segmentation of a full demonstration: one segment per contiguous stay in a course region.
+
+    Steps outside every region keep the previous region's label; stays shorter than `min_steps` are merged
+    into the segment before them (a person would not mark a context for a fraction of a second)."""
+    labels: list[str] = []
+    last = None
+    for x, y, _ in demo.pose:
+        r = region_at(world, float(x), float(y))
+        last = r if r is not None else last
+        labels.append(last or "start")
+    bounds: list[list] = []
+    for i, lab in enumerate(labels):
+        if not bounds or bounds[-1][2] != lab:
+            bounds.append([i, i + 1, lab])
+        else:
+            bounds[-1][1] = i + 1
+    merged: list[list] = []
+    for b in bounds:
+        if merged and (b[1] - b[0] < min_steps or merged[-1][1] - merged[-1][0] < min_steps):
+            merged[-1][1] = b[1]
+        else:
+            merged.append(list(b))
+    out = []
+    for a, b, lab in merged:
+        seg = sub_segment(demo, a, b)
+        seg.meta.update({"type": "D", "region": lab, "steps": [a, b]})
+        out.append(seg)
+    return out
+
+
+def _library_spec(name: str, path: Path) -> PolicySpec:
+    return PolicySpec(name, "library", {"path": str(path.resolve())}, "appl.eval.policyspec")
+
+
+def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> tuple[Path, Path, dict]:
+    """APPLI on `segments`; saves <label>.pt (with confidence) and <label>_noconf.pt (epsilon_u = 0)."""
+    slug = label.replace("+", "")
+    with_c, without_c = out / f"appli_{slug}.pt", out / f"appli_{slug}_noconf.pt"
+    if with_c.exists() and without_c.exists():
+        meta = ParameterLibraryPolicy.load(with_c).meta
+        print(f"APPLI ({label}): reusing {with_c}")
+        return with_c, without_c, meta
+    policy, info = learn_appli(segments, cfg)
+    info = {**info, "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
+                                  "reset_state": s.meta.get("reset_state")} for s in segments]}
+    policy.meta = info
+    policy.save(with_c)
+    policy.epsilon_u = 0.0
+    policy.save(without_c)
+    return with_c, without_c, info
+
+
+def _course_table(run: Path, names: list[str]) -> dict:
+    with open(run / "rows.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    times: dict[str, list[float]] = {n: [] for n in names}
+    for r in rows:
+        if r["policy"] in times:
+            times[r["policy"]].append(float(r["trial_time"]))
+    table = {}
+    for n in names:
+        t = times[n]
+        _, p = welch(t, times["default"]) if n != "default" else (None, None)
+        table[n] = {"mean": float(np.mean(t)), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
+                    "trials": len(t), "p_vs_default": p}
+    return table
+
+
+def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
+    from appl.world.barn import find_barn_root
+
+    try:
+        find_barn_root(barn_root)
+        have_barn = True
+    except WorldError:
+        have_barn = False
+    if spec:
+        return spec
+    if quick:
+        return "barn:0,150@applr" if have_barn else "gen:2"
+    if not have_barn:
+        print("APPLI BARN study: the BARN dataset was not found; using 50 generated BARN-like worlds instead")
+        return "gen:50"
+    return "barn:all"
 
 
 def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None) -> dict[str, Path]:
+                         trials: int | None = None, barn: bool = True, barn_worlds: str | None = None,
+                         barn_trials: int | None = None, barn_root=None) -> dict[str, Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
     train_kinds = ["open", "corridor", "gap"] if quick else COURSES["appli-train"]
     unseen_kinds = ["gap", "open", "corridor"] if quick else COURSES["appli-unseen"]
     train = make_course(train_kinds, seed=seed)
@@ -41,27 +156,87 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=30, workers=workers or 0)
     acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 60, lr=1e-3 if quick else 3e-4)
     rules = InterventionRules(max_interventions=3 if quick else 10)
-    policies = [fixed_spec("default")]
-    for label, type_b in (("type-a", False), ("type-a+b", True)):
+
+    # 1-2. interaction and learning
+    libs: dict[str, tuple[Path, Path]] = {}
+    record: dict[str, dict] = {}
+    for label, type_b in (("A", False), ("A+B", True)):
         person = SimulatedIntervener(train, rules=dataclasses.replace(rules, type_b=type_b), seed=seed)
         segs, _ = person.watch(FixedPolicy(), seed=seed, config=cfg)
         if not segs:
-            print(f"APPLI {label}: the person never intervened; skipped")
+            print(f"APPLI ({label}): the person never intervened; skipped")
             continue
-        policy, _ = learn_appli(segs, acfg)
-        path = policy.save(out / f"appli_{label}.pt")
-        policies.append(PolicySpec(label, "library", {"path": str(path.resolve())}, "appl.eval.policyspec"))
-        print(f"APPLI {label}: {len(segs)} interventions ({', '.join(s.meta['type'] for s in segs)})")
-    demo, _ = record_drive(train, SimulatedTeleoperator(train, seed=seed).command, seed, cfg)
-    full, _ = learn_appld(demo, APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100))
-    path = full.save(out / "full_demo.pt")
-    policies.append(PolicySpec("full-demo", "library", {"path": str(path.resolve())}, "appl.eval.policyspec"))
+        print(f"APPLI ({label}): {len(segs)} interventions ({', '.join(s.meta['type'] for s in segs)})")
+        t0 = time.perf_counter()
+        c, nc, info = _learn(label, segs, acfg, out)
+        libs[label] = (c, nc)
+        record[label] = {"interventions": [s.meta["type"] for s in segs], "learning_seconds":
+                         time.perf_counter() - t0, "bc_loss": info.get("bc_loss")}
+    demo, outcome = record_drive(train, SimulatedTeleoperator(train, seed=seed).command, seed, cfg)
+    if outcome != "success":
+        raise RuntimeError(f"the simulated demonstrator did not finish the training course ({outcome})")
+    regions = segment_by_region(demo, train)
+    print(f"APPLI (A+B+D): full demonstration of {demo.meta['time']:.1f} s, {len(regions)} region contexts "
+          f"({', '.join(s.meta['region'] for s in regions)})")
+    t0 = time.perf_counter()
+    c, nc, info = _learn("A+B+D", regions, acfg, out)
+    libs["A+B+D"] = (c, nc)
+    record["A+B+D"] = {"regions": [s.meta["region"] for s in regions], "demo_time": demo.meta["time"],
+                       "learning_seconds": time.perf_counter() - t0, "bc_loss": info.get("bc_loss")}
+
+    # 3. the physical-course table
+    course_policies = [fixed_spec("default")]
+    for label, name in (("A", "type-a"), ("A+B", "type-a+b"), ("A+B+D", "full-demo")):
+        if label in libs:
+            course_policies.append(_library_spec(name, libs[label][0]))
+    names = [p.name for p in course_policies]
     protocol = dataclasses.replace(get_protocol("physical-course"), seed=seed)
     n_trials = trials or (2 if quick else protocol.trials)
-    reports = {}
+    reports: dict[str, Path] = {}
+    tables: dict[str, dict] = {}
     for name, kinds in (("training", train_kinds), ("unseen", unseen_kinds)):
         spec = "course:" + "+".join(kinds) + f",seed={seed}"
-        run = evaluate(policies, protocol, worlds_spec=spec, trials=n_trials, workers=workers, out_dir=out / name)
+        run = evaluate(course_policies, protocol, worlds_spec=spec, trials=n_trials, workers=workers,
+                       out_dir=out / name)
         reports[name] = write_report(run, baseline="default", gallery=0)
-        print(f"{name} course: {reports[name]}")
+        tables[name] = _course_table(run, names)
+
+    # 4. the BARN study
+    barn_result = None
+    if barn:
+        variants = {"dwa": fixed_spec("dwa")}
+        for label, (c, nc) in libs.items():
+            variants[label + "+c"] = _library_spec(label + "+c", c)
+            variants[label] = _library_spec(label, nc)
+        barn_policies = [variants[n] for n in BARN_ORDER if n in variants]
+        bprotocol = dataclasses.replace(get_protocol("applr-paper"), seed=seed)
+        if quick:
+            bprotocol = dataclasses.replace(bprotocol, time_limit=20.0)
+        spec = _barn_worlds(barn_worlds, quick, barn_root)
+        btrials = barn_trials or (2 if quick else 12)
+        run = evaluate(barn_policies, bprotocol, worlds_spec=spec, trials=btrials, workers=workers,
+                       out_dir=out / "barn", barn_root=barn_root)
+        reports["barn"] = write_report(run, baseline="dwa", gallery=0 if quick else 2, barn_root=barn_root)
+        s = json.loads((run / "summary.json").read_text())
+        barn_result = {"worlds": spec, "trials": btrials, "worse_matrix": s["worse_matrix"]["percent"],
+                       "normalised_time": s["normalised_time"],
+                       "vs_dwa": {m: s["relative_improvement"][m]["all"] for m in s["relative_improvement"]}}
+
+    result = {"seed": seed, "quick": quick, "learning": record, "course_tables": tables, "barn": barn_result,
+              "reports": {k: str(v) for k, v in reports.items()}, "seconds": time.perf_counter() - t_start}
+    write_json_atomic(out / "appli_experiment.json", result)
+    for name, table in tables.items():
+        print(f"APPLI traversal time, {name} course ({n_trials} trials):")
+        for pol, e in table.items():
+            p = "" if e["p_vs_default"] is None else f"  p vs default {e['p_vs_default']:.3g}"
+            print(f"  {pol:10s} {e['mean']:6.1f} +- {e['std']:4.1f} s{p}")
+    if barn_result:
+        print(f"APPLI on {barn_result['worlds']} x {barn_result['trials']} trials (applr-paper), vs DWA:")
+        for m, r in barn_result["vs_dwa"].items():
+            if r["relative"] is not None:
+                word = "faster" if r["relative"] >= 0 else "slower"
+                print(f"  {m:8s} {abs(100 * r['relative']):5.1f}% {word}, significantly worse in "
+                      f"{r['worse_pct']:.1f}% of worlds, better in {r['better_pct']:.1f}%")
+    for k, v in reports.items():
+        print(f"report ({k}): {v}")
     return reports

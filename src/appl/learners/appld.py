@@ -19,7 +19,7 @@ import numpy as np
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
-from appl.learners.champ import ChampParams, champ
+from appl.learners.champ import ChampParams, champ, segment_ruptures
 from appl.learners.context import appld_features, appld_mlp, train_classifier
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.library import ParameterLibraryPolicy
@@ -32,6 +32,7 @@ class APPLDConfig:
     # best by many short near-constant segments
     champ: ChampParams = field(default_factory=lambda: ChampParams(len_mean=20, len_sigma=15, min_seg_len=4,
                                                                    var_floor=0.1))
+    segmenter: str = "champ"  # "champ" (the paper's) or "ruptures" (PELT, needs the changepoint extra)
     cma: CMAConfig = field(default_factory=CMAConfig)
     classifier_epochs: int = 100
     window: int = 3  # mode filter p (the paper leaves it open; ours)
@@ -61,8 +62,13 @@ def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace
     cfg = cfg or APPLDConfig()
     t0 = time.perf_counter()
     sig = segmentation_signal(demo, cfg.downsample)
-    cps = champ(sig, cfg.champ)
-    bounds = [(s.start * cfg.downsample, (s.end + 1) * cfg.downsample) for s in cps]
+    if cfg.segmenter == "champ":
+        spans = [(s.start, s.end) for s in champ(sig, cfg.champ)]
+    elif cfg.segmenter == "ruptures":
+        spans = segment_ruptures(sig, min_size=cfg.champ.min_seg_len)
+    else:
+        raise ValueError(f"unknown segmenter {cfg.segmenter!r}; use 'champ' or 'ruptures'")
+    bounds = [(a * cfg.downsample, (b + 1) * cfg.downsample) for a, b in spans]
     bounds[-1] = (bounds[-1][0], len(demo))
     t_seg = time.perf_counter() - t0
     log(f"APPLD: {len(bounds)} contexts found by CHAMP ({t_seg:.1f} s)")

@@ -10,7 +10,10 @@ compared with the driver's. When move_base publishes nothing at a step, its last
 most `stale` seconds old, else zero (the authors' 0.25 s rule). H = diag(h_v, h_w), default I (MSE_v + MSE_w).
 
 The minimisation is CMA-ES (pycma), bounded, in the authors' normalised box [0, 10]^d with x0 = 5, sigma0 = 2
-and population 12 (Part B 2.5); candidates of a generation are evaluated in parallel (a process pool, or Ray).
+and population 12 (Part B 2.5); candidates of a generation are evaluated in parallel: a local process pool
+(backend "local", `workers` processes) or Ray tasks (backend "ray", on `ray_address` or a local Ray), the segment
+put once in Ray's object store. The authors ran up to 800 generations (Part B 2.5); our experiments use 30
+(`maxiter`) to keep a demonstration's learning within 15 minutes on two cores.
 """
 
 from __future__ import annotations
@@ -73,12 +76,32 @@ class CMAConfig:
     sigma0: float = 2.0
     seed: int = 0
     tolfun: float = 1e-11
-    workers: int = 0  # 0 = all cores; 1 = in process
+    workers: int = 0  # local backend: 0 = all cores; 1 = in process
+    backend: str = "local"  # "local" (process pool) or "ray"
+    ray_address: str | None = None  # ray backend: a cluster address, None = start or join a local Ray
 
 
 def _loss_task(args) -> float:
     seg, theta, space, h, nav = args
     return bc_loss(seg, theta, space, h, nav)
+
+
+def _ray_evaluator(seg: Segment, space: ParamSpace, h: tuple[float, float], nav: NavConfig | None,
+                   address: str | None):
+    """thetas -> losses as Ray tasks; the segment travels once, through the object store."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("the ray backend needs Ray: pip install 'appl[distributed]'") from None
+    if not ray.is_initialized():
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote_loss = ray.remote(bc_loss)
+    seg_ref = ray.put(seg)
+
+    def evaluate_all(thetas: list[np.ndarray]) -> list[float]:
+        return ray.get([remote_loss.remote(seg_ref, th, space, h, nav) for th in thetas])
+
+    return evaluate_all
 
 
 def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfig | None = None,
@@ -96,9 +119,14 @@ def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfi
     z0 = np.full(space.dim, 5.0) if x0 is None else 10.0 * (space.validate(x0, "clip") - lo) / (hi - lo)
     es = cma.CMAEvolutionStrategy(z0, cfg.sigma0, {"bounds": [0, 10], "popsize": cfg.popsize, "maxiter": cfg.maxiter,
                                                     "tolfun": cfg.tolfun, "seed": cfg.seed + 1, "verbose": -9})
+    if cfg.backend not in ("local", "ray"):
+        raise ValueError(f"unknown CMA-ES backend {cfg.backend!r}; use 'local' or 'ray'")
     workers = cfg.workers or os.cpu_count() or 1
     pool = None
-    if workers > 1:
+    evaluate_all = None
+    if cfg.backend == "ray":
+        evaluate_all = _ray_evaluator(seg, space, h, nav, cfg.ray_address)
+    elif workers > 1:
         import multiprocessing as mp
 
         pool = mp.get_context("spawn").Pool(workers)
@@ -107,8 +135,11 @@ def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfi
         while not es.stop():
             zs = es.ask()
             thetas = [to_theta(np.asarray(z)) for z in zs]
-            tasks = [(seg, th, space, h, nav) for th in thetas]
-            losses = pool.map(_loss_task, tasks) if pool else [_loss_task(t) for t in tasks]
+            if evaluate_all is not None:
+                losses = evaluate_all(thetas)
+            else:
+                tasks = [(seg, th, space, h, nav) for th in thetas]
+                losses = pool.map(_loss_task, tasks) if pool else [_loss_task(t) for t in tasks]
             es.tell(zs, losses)
             i = int(np.argmin(losses))
             if losses[i] < best_loss:
