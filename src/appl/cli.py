@@ -166,13 +166,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
         run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
                              trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,
-                             barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn)
+                             barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn,
+                             cma_iters=args.cma_iters)
         return 0
     if args.name == "appld":
         from appl.experiments.appld import run_appld_experiment
 
         run_appld_experiment(Path(args.out), quick=args.quick, workers=args.workers,
-                             trials=args.trials if args.trials != 40 else None)
+                             trials=args.trials if args.trials != 40 else None, cma_iters=args.cma_iters)
         return 0
     from appl.experiments.applr import run_applr_experiment
 
@@ -311,6 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="appli: BARN worlds of the 7-variant study (default barn:all, as the seed)")
     x.add_argument("--barn-trials", type=int, default=None, metavar="N",
                    help="appli: trials per BARN world (default 12, as the seed)")
+    x.add_argument("--cma-iters", type=int, default=15, metavar="N",
+                   help="appld/appli: CMA-ES generations per context (popsize 12; the authors: up to 800)")
     x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
     x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)

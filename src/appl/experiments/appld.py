@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import statistics
+import time
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +29,12 @@ from appl.learners.appld import APPLDConfig, learn_appld
 from appl.learners.bc import CMAConfig, clone_parameters
 from appl.meta import write_json_atomic
 from appl.nav.params import APPL_SPACE
+from appl.policies.library import ParameterLibraryPolicy
 from appl.world.courses import load_course, make_course
 
 
 def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None) -> Path:
+                         trials: int | None = None, cma_iters: int = 15) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     world = make_course(["open", "corridor"], seed=seed) if quick else load_course("appld", seed=seed)
@@ -42,11 +44,24 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     demo, outcome = record_drive(world, SimulatedTeleoperator(world, traits, seed).command, seed, cfg)
     if outcome != "success":
         raise RuntimeError(f"the simulated demonstrator did not finish the course ({outcome}); check the course")
-    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=30, workers=workers or 0)
+    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=cma_iters, workers=workers or 0)
     appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100)
-    policy, info = learn_appld(demo, appld_cfg)
-    policy_path = policy.save(out / "appld.pt")
-    theta_all, loss_all, _ = clone_parameters(demo, APPL_SPACE, cma)
+    # learned artefacts are reused when the experiment is run again (delete them to learn anew)
+    policy_path, nc_path = out / "appld.pt", out / "no_context.json"
+    if policy_path.exists():
+        info = ParameterLibraryPolicy.load(policy_path).meta
+        print(f"APPLD: reusing {policy_path}")
+    else:
+        policy, info = learn_appld(demo, appld_cfg)
+        policy.save(policy_path)
+    if nc_path.exists():
+        nc = json.loads(nc_path.read_text())
+        theta_all, loss_all = np.array(nc["theta"]), nc["loss"]
+    else:
+        t0 = time.perf_counter()
+        theta_all, loss_all, _ = clone_parameters(demo, APPL_SPACE, cma)
+        write_json_atomic(nc_path, {"theta": theta_all.tolist(), "loss": loss_all,
+                                    "seconds": time.perf_counter() - t0})
     protocol = get_protocol("physical-course")
     n_trials = trials or (2 if quick else protocol.trials)
     protocol = dataclasses.replace(protocol, seed=seed)

@@ -144,8 +144,9 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
 
 
 def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, barn: bool = True, barn_worlds: str | None = None,
-                         barn_trials: int | None = None, barn_root=None) -> dict[str, Path]:
+                         trials: int | None = None, cma_iters: int = 15, barn: bool = True,
+                         barn_worlds: str | None = None, barn_trials: int | None = None,
+                         barn_root=None) -> dict[str, Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -153,7 +154,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     unseen_kinds = ["gap", "open", "corridor"] if quick else COURSES["appli-unseen"]
     train = make_course(train_kinds, seed=seed)
     cfg = EpisodeConfig(time_limit=200.0)
-    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=30, workers=workers or 0)
+    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=cma_iters, workers=workers or 0)
     acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 60, lr=1e-3 if quick else 3e-4)
     rules = InterventionRules(max_interventions=3 if quick else 10)
 

@@ -12,8 +12,8 @@ most `stale` seconds old, else zero (the authors' 0.25 s rule). H = diag(h_v, h_
 The minimisation is CMA-ES (pycma), bounded, in the authors' normalised box [0, 10]^d with x0 = 5, sigma0 = 2
 and population 12 (Part B 2.5); candidates of a generation are evaluated in parallel: a local process pool
 (backend "local", `workers` processes) or Ray tasks (backend "ray", on `ray_address` or a local Ray), the segment
-put once in Ray's object store. The authors ran up to 800 generations (Part B 2.5); our experiments use 30
-(`maxiter`) to keep a demonstration's learning within 15 minutes on two cores.
+put once in Ray's object store. The authors ran up to 800 generations (Part B 2.5); our experiments default to
+15 (`appl experiment ... --cma-iters`) so that a demonstration's learning fits in 15 minutes on two cores.
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfi
                 losses = evaluate_all(thetas)
             else:
                 tasks = [(seg, th, space, h, nav) for th in thetas]
-                losses = pool.map(_loss_task, tasks) if pool else [_loss_task(t) for t in tasks]
+                losses = pool.map(_loss_task, tasks, chunksize=1) if pool else [_loss_task(t) for t in tasks]
             es.tell(zs, losses)
             i = int(np.argmin(losses))
             if losses[i] < best_loss:
