@@ -71,3 +71,23 @@ def test_appli_learns_one_context_per_intervention_and_falls_back_to_default(lea
     policy.epsilon_u = 0.8
     res = run_episode(w, policy, seed=0, config=EpisodeConfig(time_limit=20))
     assert set(policy.contexts) <= {0, 1, 2} and len(res.log["theta"]) > 0
+
+
+def test_manual_segmentation_of_a_full_demonstration_follows_the_course_regions(learned):
+    from appl.experiments.appli import segment_by_region
+
+    w, seg, _, _ = learned
+    parts = segment_by_region(seg, w)
+    assert [p.meta["region"] for p in parts] == ["open", "corridor"]
+    assert sum(len(p) for p in parts) == len(seg) and all(p.meta["type"] == "D" for p in parts)
+    assert parts[0].meta["steps"][1] == parts[1].meta["steps"][0]  # contiguous, nothing lost
+
+
+def test_ruptures_segmenter_option(learned):
+    pytest.importorskip("ruptures")
+    _, seg, _, _ = learned
+    cfg = APPLDConfig(segmenter="ruptures", cma=CMAConfig(popsize=4, maxiter=1, workers=1), classifier_epochs=2)
+    policy, info = learn_appld(seg, cfg, log=lambda *_: None)
+    assert info["contexts"][0][0] == 0 and info["contexts"][-1][1] == len(seg)
+    with pytest.raises(ValueError, match="unknown segmenter"):
+        learn_appld(seg, APPLDConfig(segmenter="bocpd"), log=lambda *_: None)
