@@ -10,6 +10,7 @@ APPLD, and the demonstrator itself (five more drives), traversal time mean and s
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import statistics
@@ -23,6 +24,7 @@ from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import write_report
 from appl.eval.runner import evaluate
+from appl.eval.stats import clean, welch
 from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
@@ -75,17 +77,25 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
                                cfg)
         demo_times.append(seg.meta["time"] if oc == "success" else protocol.time_limit)
-    summary = json.loads((run / "summary.json").read_text())
-    rows = {e["policy"]: e for e in summary["policy_table"]}
-    table = {"demonstrator": {"mean": statistics.mean(demo_times), "std": float(np.std(demo_times, ddof=1))
-                              if len(demo_times) > 1 else 0.0, "times": demo_times}}
-    for name, e in rows.items():
-        table[name] = {"mean": e["mean_time"], "success_rate": e["success_rate"]}
+    times: dict[str, list[float]] = {"demonstrator": demo_times}
+    with open(run / "rows.csv", newline="") as f:
+        for r in csv.DictReader(f):
+            times.setdefault(r["policy"], []).append(float(r["trial_time"]))
+    table = {}
+    for name, t in times.items():
+        table[name] = {"mean": statistics.mean(t), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
+                       "times": t}
+    # the seed's comparisons: APPLD against each other method (Welch t-test on the trial times)
+    tests = {other: dict(zip(("t", "p"), welch(times["appld"], times[other])))
+             for other in ("default", "no-context", "demonstrator")}
     result = {"contexts": info["contexts"], "learning_seconds": info["seconds"], "bc_loss_no_context": loss_all,
-              "table": table, "report": str(report)}
-    write_json_atomic(out / "appld_experiment.json", result)
+              "table": table, "appld_vs": tests, "trials": n_trials, "cma_iters": cma_iters, "seed": seed,
+              "report": str(report)}
+    write_json_atomic(out / "appld_experiment.json", clean(result))
     print(f"APPLD: {len(info['contexts'])} contexts, learning took {info['seconds']['total']:.0f} s")
     for name, e in table.items():
-        print(f"  {name:14s} mean traversal time {e['mean']:.1f} s")
+        p = tests.get(name, {}).get("p")
+        vs = "" if p is None else f"   APPLD vs {name}: p = {p:.3g}"
+        print(f"  {name:14s} traversal time {e['mean']:6.1f} +- {e['std']:4.1f} s{vs}")
     print(f"report: {report}")
     return report

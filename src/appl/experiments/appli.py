@@ -39,7 +39,7 @@ from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import write_report
 from appl.eval.runner import evaluate
-from appl.eval.stats import welch
+from appl.eval.stats import clean, welch
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
@@ -225,7 +225,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
 
     result = {"seed": seed, "quick": quick, "learning": record, "course_tables": tables, "barn": barn_result,
               "reports": {k: str(v) for k, v in reports.items()}, "seconds": time.perf_counter() - t_start}
-    write_json_atomic(out / "appli_experiment.json", result)
+    write_json_atomic(out / "appli_experiment.json", clean(result))
     for name, table in tables.items():
         print(f"APPLI traversal time, {name} course ({n_trials} trials):")
         for pol, e in table.items():
