@@ -73,3 +73,12 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
 def run_record(config: Any, seeds: Any) -> dict:
     return {"command": sys.argv, "cwd": os.getcwd(), "versions": versions(), "config": to_jsonable(config),
             "seeds": to_jsonable(seeds)}
+
+
+def spawn_pool_possible() -> bool:
+    """False when the main program is a script read from stdin (`python - <<EOF`): spawned workers would try to
+    re-import a file named '<stdin>', die, and be respawned forever, so callers run in process instead."""
+    import sys
+
+    main_file = getattr(sys.modules.get("__main__"), "__file__", None)
+    return not (isinstance(main_file, str) and main_file.startswith("<"))

@@ -28,6 +28,7 @@ import os
 import socket
 import sys
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +37,7 @@ from typing import Any, Literal
 from appl.eval.policyspec import PolicySpec, build_policy
 from appl.eval.protocols import OUTCOMES, EvalError, Protocol, barn_score, episode_config, get_protocol, trial_time
 from appl.eval.protocols import worlds_for as _worlds_for
-from appl.meta import run_record, to_jsonable, write_json_atomic, write_text_atomic
+from appl.meta import run_record, spawn_pool_possible, to_jsonable, write_json_atomic, write_text_atomic
 
 COLUMNS = ("policy", "world", "world_index", "trial", "seed", "outcome", "time", "trial_time", "path_length",
            "recoveries", "score", "wall_time")
@@ -476,6 +477,10 @@ def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_sp
         ctx = EvalContext(key, proto.worlds, config["barn_root"], proto, tuple(policies), world_names)
         if tasks:
             n_workers = min(workers or os.cpu_count() or 1, len(tasks))
+            if n_workers > 1 and not spawn_pool_possible():
+                warnings.warn("the main program was read from stdin, where worker processes cannot start; "
+                              "running in this process (save the script to a file to use all cores)", stacklevel=2)
+                n_workers = 1
             if backend == "ray":
                 stream = _run_ray(ctx, tasks, ray_address, workers)
             elif n_workers == 1:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from appl.datasets.interaction import Segment
+from appl.meta import spawn_pool_possible
 from appl.nav.move_base import NavConfig, NavigationStack
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.robot.laser import LaserConfig, scan_points
@@ -126,7 +127,7 @@ def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfi
     evaluate_all = None
     if cfg.backend == "ray":
         evaluate_all = _ray_evaluator(seg, space, h, nav, cfg.ray_address)
-    elif workers > 1:
+    elif workers > 1 and spawn_pool_possible():  # a script read from stdin cannot start spawned workers
         import multiprocessing as mp
 
         pool = mp.get_context("spawn").Pool(workers)
