@@ -113,3 +113,20 @@ def test_exact_optimisations_do_not_change_a_single_command():
     assert a.stack.tp.counts[1] > 0  # the pruning did prune something
     for k in ("x", "y", "yaw", "cmd_v", "cmd_w"):
         assert np.array_equal(a.log[k], b.log[k]), k
+
+
+@pytest.mark.parametrize("overrides", [{"max_vel_x": 1.5, "vx_samples": 20, "vtheta_samples": 60},
+                                       {"max_vel_x": 2.0, "max_vel_theta": 3.0, "inflation_radius": 0.05,
+                                        "occdist_scale": 0.9, "pdist_scale": 0.2, "gdist_scale": 0.9},
+                                       {"max_vel_x": 0.3, "vx_samples": 4, "vtheta_samples": 8, "pdist_scale": 1.5}])
+def test_exact_optimisations_are_exact_for_other_parameter_sets(overrides):
+    from appl.world.generator import generate_world
+
+    theta = APPL_SPACE.validate(overrides, "raise")
+    w = generate_world(7, fill=0.3, passes=2)
+    plain = EpisodeConfig(time_limit=8)
+    plain.nav.planner.exact_pruning = False
+    a = run_episode(w, FixedPolicy(theta), seed=2, config=EpisodeConfig(time_limit=8))
+    b = run_episode(w, FixedPolicy(theta), seed=2, config=plain)
+    for k in ("x", "y", "yaw", "cmd_v", "cmd_w"):
+        assert np.array_equal(a.log[k], b.log[k]), k

@@ -299,9 +299,10 @@ def _new_vel(vg, vi, a, dt):
 
 @nb.njit(cache=True, error_model="numpy")
 def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, sx, sth, acc_x, acc_th,
-            sim_time, gran, ang_gran, w_p, w_g, w_o, bound, out_end):
+            sim_time, gran, ang_gran, w_p, w_g, w_o, bound, out_end, base=0.0):
     """generateTrajectory. Returns the cost (-1 footprint/off-map, -2 no path, PRUNED when it cannot beat
-    `bound`), and writes the last scored pose into out_end."""
+    `bound`), and writes the last scored pose into out_end. `base` is a lower bound of the final path and goal
+    terms (`end_bound`), so base + w_o * occ bounds the cost from below as the rollout proceeds."""
     nx, ny = costs.shape
     impossible = nx * ny
     vmag = abs(sx)
@@ -335,7 +336,7 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
             occ = fc
         if cc > occ:
             occ = cc
-        if w_o * occ > bound:
+        if base + w_o * occ > bound:
             return PRUNED
         pd = pdist[mx, my]
         gd = gdist[mx, my]
@@ -353,9 +354,102 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
 
 
 @nb.njit(cache=True, error_model="numpy")
+def end_bound(costs, pdist, gdist, ox, oy, res, x, y, th, vx, vth, sx, sth, acc_x, acc_th, sim_time, gran,
+              ang_gran, w_p, w_g):
+    """`rollout`'s kinematics alone (the same arithmetic, so the same poses bit for bit): w_p pd + w_g gd at the
+    last scored pose, which bounds the rollout's cost from below (occ >= 0); -1 when the rollout cannot be valid
+    (a pose off the map, or an end cell with no path)."""
+    nx, ny = costs.shape
+    impossible = nx * ny
+    vmag = abs(sx)
+    n = int(max(vmag * sim_time / gran, abs(sth) / ang_gran) + 0.5)
+    if n == 0:
+        n = 1
+    dt = sim_time / n
+    xi = x
+    yi = y
+    thi = th
+    vxi = vx
+    vthi = vth
+    mx = 0
+    my = 0
+    for _ in range(n):
+        if xi < ox or yi < oy:
+            return -1.0
+        mx = int((xi - ox) / res)
+        my = int((yi - oy) / res)
+        if mx >= nx or my >= ny:
+            return -1.0
+        vxi = _new_vel(sx, vxi, acc_x, dt)
+        vthi = _new_vel(sth, vthi, acc_th, dt)
+        xi = xi + vxi * math.cos(thi) * dt
+        yi = yi + vxi * math.sin(thi) * dt
+        thi = thi + vthi * dt
+    pd = pdist[mx, my]
+    gd = gdist[mx, my]
+    if impossible <= gd or impossible <= pd:
+        return -1.0
+    return w_p * pd + w_g * gd
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _shortest_angle(a, b):
     d = b - a
     return math.atan2(math.sin(d), math.cos(d))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _forward_best_first(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, vmin_x, dvx,
+                        vmin_th, dvth, acc_x, acc_th, vx_samples, vth_samples, sim_time, gran, ang_gran, w_p, w_g,
+                        w_o, counts):
+    """The forward samples of createTrajectories, with the same winner as ROS's loop (the lowest cost, the
+    earliest sample among equal costs), found best-first: every sample's end-cell bound (`end_bound`) first,
+    then full rollouts in increasing bound order, skipping a sample once its bound shows it cannot be that winner."""
+    nf = vx_samples * vth_samples
+    lbs = np.empty(nf)
+    svx = np.empty(nf)
+    sth = np.empty(nf)
+    k = 0
+    vx_s = vmin_x
+    for _i in range(vx_samples):
+        th_s = 0.0
+        for j in range(vth_samples):
+            svx[k] = vx_s
+            sth[k] = th_s
+            lbs[k] = end_bound(costs, pdist, gdist, ox, oy, res, x, y, th, vx, vth, vx_s, th_s, acc_x, acc_th,
+                               sim_time, gran, ang_gran, w_p, w_g)
+            k += 1
+            th_s = vmin_th + j * dvth  # straight first, then omega_min + k*dvth, as in the plain loop
+        vx_s += dvx
+    order = np.argsort(lbs, kind="mergesort")  # stable: equal bounds keep the sample order
+    end = np.empty(3)
+    best_cost = -1.0
+    best_k = -1
+    for q in range(nf):
+        i = order[q]
+        lb = lbs[i]
+        if lb < 0:  # cannot be valid
+            counts[1] += 1
+            continue
+        if best_cost >= 0:
+            if lb > best_cost:  # every later bound is at least this one
+                counts[1] += nf - q
+                break
+            if lb == best_cost and i > best_k:
+                counts[1] += 1
+                continue
+        bound = best_cost if best_cost >= 0 else np.inf
+        c = rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, svx[i], sth[i],
+                    acc_x, acc_th, sim_time, gran, ang_gran, w_p, w_g, w_o, bound, end, lb)
+        counts[0] += 1
+        if c == PRUNED:
+            counts[1] += 1
+        if c >= 0 and (best_cost < 0 or c < best_cost or (c == best_cost and i < best_k)):
+            best_cost = c
+            best_k = i
+    if best_k < 0:
+        return -1.0, 0.0, 0.0
+    return best_cost, svx[best_k], sth[best_k]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -384,7 +478,11 @@ def create_trajectories(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y
     best_vx = 0.0
     best_vth = 0.0
     inf = np.inf
-    if flags[4] == 0:  # not escaping
+    if flags[4] == 0 and prune:  # not escaping; exact best-first order (see below)
+        best_cost, best_vx, best_vth = _forward_best_first(
+            costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, vmin_x, dvx, vmin_th, dvth,
+            acc_x, acc_th, vx_samples, vth_samples, sim_time, gran, ang_gran, w_p, w_g, w_o, counts)
+    elif flags[4] == 0:  # not escaping
         vx_s = vmin_x
         for _i in range(vx_samples):
             th_s = 0.0
@@ -408,8 +506,16 @@ def create_trajectories(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y
     for _i in range(vth_samples):
         lim = max(th_s, min_in_place) if th_s > 0 else min(th_s, -min_in_place)
         bound = best_cost if (prune and best_cost >= 0) else inf
+        base = 0.0
+        if bound < inf:
+            base = end_bound(costs, pdist, gdist, ox, oy, res, x, y, th, vx, vth, 0.0, lim, acc_x, acc_th,
+                             sim_time, gran, ang_gran, w_p, w_g)
+            if base < 0 or base > bound:  # invalid, or its cost exceeds the best: it cannot be accepted (<=)
+                counts[1] += 1
+                th_s += dvth
+                continue
         c = rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, 0.0, lim,
-                    acc_x, acc_th, sim_time, gran, ang_gran, w_p, w_g, w_o, bound, end)
+                    acc_x, acc_th, sim_time, gran, ang_gran, w_p, w_g, w_o, bound, end, base)
         counts[0] += 1
         if c == PRUNED:
             counts[1] += 1
