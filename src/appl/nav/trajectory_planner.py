@@ -297,6 +297,36 @@ def _new_vel(vg, vi, a, dt):
     return max(vg, vi - a * dt)
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _map_cell(wx, wy, ox, oy, res, nx, ny):
+    """worldToMap: the cell of (wx, wy), or (-1, -1) off the map."""
+    if wx < ox or wy < oy:
+        return -1, -1
+    mx = int((wx - ox) / res)
+    my = int((wy - oy) / res)
+    if mx >= nx or my >= ny:
+        return -1, -1
+    return mx, my
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _n_steps(sx, sth, sim_time, gran, ang_gran):
+    n = int(max(abs(sx) * sim_time / gran, abs(sth) / ang_gran) + 0.5)
+    return n if n > 0 else 1
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _advance(xi, yi, thi, vxi, vthi, sx, sth, acc_x, acc_th, dt):
+    """One step of generateTrajectory's kinematics; rollout and end_bound share it, so their poses agree bit for
+    bit."""
+    vxi = _new_vel(sx, vxi, acc_x, dt)
+    vthi = _new_vel(sth, vthi, acc_th, dt)
+    xi = xi + vxi * math.cos(thi) * dt
+    yi = yi + vxi * math.sin(thi) * dt
+    thi = thi + vthi * dt
+    return xi, yi, thi, vxi, vthi
+
+
 @nb.njit(cache=True, error_model="numpy")
 def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vth, sx, sth, acc_x, acc_th,
             sim_time, gran, ang_gran, w_p, w_g, w_o, bound, out_end, base=0.0):
@@ -305,10 +335,7 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
     terms (`end_bound`), so base + w_o * occ bounds the cost from below as the rollout proceeds."""
     nx, ny = costs.shape
     impossible = nx * ny
-    vmag = abs(sx)
-    n = int(max(vmag * sim_time / gran, abs(sth) / ang_gran) + 0.5)
-    if n == 0:
-        n = 1
+    n = _n_steps(sx, sth, sim_time, gran, ang_gran)
     dt = sim_time / n
     occ = 0.0
     pd = 0.0
@@ -322,11 +349,8 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
     out_end[1] = y
     out_end[2] = th
     for _ in range(n):
-        if xi < ox or yi < oy:
-            return -1.0
-        mx = int((xi - ox) / res)
-        my = int((yi - oy) / res)
-        if mx >= nx or my >= ny:
+        mx, my = _map_cell(xi, yi, ox, oy, res, nx, ny)
+        if mx < 0:
             return -1.0
         fc = footprint_cost(costs, ox, oy, res, fp, xi, yi, thi, near, near_k, occ)
         if fc < 0:
@@ -345,11 +369,7 @@ def rollout(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y, th, vx, vt
         out_end[0] = xi
         out_end[1] = yi
         out_end[2] = thi
-        vxi = _new_vel(sx, vxi, acc_x, dt)
-        vthi = _new_vel(sth, vthi, acc_th, dt)
-        xi = xi + vxi * math.cos(thi) * dt
-        yi = yi + vxi * math.sin(thi) * dt
-        thi = thi + vthi * dt
+        xi, yi, thi, vxi, vthi = _advance(xi, yi, thi, vxi, vthi, sx, sth, acc_x, acc_th, dt)
     return w_p * pd + w_g * gd + w_o * occ
 
 
@@ -361,10 +381,7 @@ def end_bound(costs, pdist, gdist, ox, oy, res, x, y, th, vx, vth, sx, sth, acc_
     (a pose off the map, or an end cell with no path)."""
     nx, ny = costs.shape
     impossible = nx * ny
-    vmag = abs(sx)
-    n = int(max(vmag * sim_time / gran, abs(sth) / ang_gran) + 0.5)
-    if n == 0:
-        n = 1
+    n = _n_steps(sx, sth, sim_time, gran, ang_gran)
     dt = sim_time / n
     xi = x
     yi = y
@@ -374,17 +391,10 @@ def end_bound(costs, pdist, gdist, ox, oy, res, x, y, th, vx, vth, sx, sth, acc_
     mx = 0
     my = 0
     for _ in range(n):
-        if xi < ox or yi < oy:
+        mx, my = _map_cell(xi, yi, ox, oy, res, nx, ny)
+        if mx < 0:
             return -1.0
-        mx = int((xi - ox) / res)
-        my = int((yi - oy) / res)
-        if mx >= nx or my >= ny:
-            return -1.0
-        vxi = _new_vel(sx, vxi, acc_x, dt)
-        vthi = _new_vel(sth, vthi, acc_th, dt)
-        xi = xi + vxi * math.cos(thi) * dt
-        yi = yi + vxi * math.sin(thi) * dt
-        thi = thi + vthi * dt
+        xi, yi, thi, vxi, vthi = _advance(xi, yi, thi, vxi, vthi, sx, sth, acc_x, acc_th, dt)
     pd = pdist[mx, my]
     gd = gdist[mx, my]
     if impossible <= gd or impossible <= pd:
