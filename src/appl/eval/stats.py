@@ -41,6 +41,11 @@ def group_times(rows: Iterable[Row], metric: str = "trial_time") -> dict[str, di
     return {p: {w: [v for _, v in sorted(vals)] for w, vals in sorted(ws.items())} for p, ws in out.items()}
 
 
+def policy_times(rows: Iterable[Row], metric: str = "trial_time") -> dict[str, list[float]]:
+    """policy -> the metric of every trial, world by world in trial order (one list per policy)."""
+    return {p: [v for vals in ws.values() for v in vals] for p, ws in group_times(rows, metric).items()}
+
+
 def world_names(rows: Iterable[Row]) -> dict[int, str]:
     return {int(r["world_index"]): str(r["world"]) for r in rows}
 

@@ -10,7 +10,6 @@ APPLD, and the demonstrator itself (five more drives), traversal time mean and s
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import statistics
@@ -22,9 +21,9 @@ import numpy as np
 from appl.episode.runner import EpisodeConfig
 from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
-from appl.eval.report import write_report
+from appl.eval.report import load_run, write_report
 from appl.eval.runner import evaluate
-from appl.eval.stats import clean, welch
+from appl.eval.stats import clean, policy_times, welch
 from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
@@ -77,10 +76,7 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
                                cfg)
         demo_times.append(seg.meta["time"] if oc == "success" else protocol.time_limit)
-    times: dict[str, list[float]] = {"demonstrator": demo_times}
-    with open(run / "rows.csv", newline="") as f:
-        for r in csv.DictReader(f):
-            times.setdefault(r["policy"], []).append(float(r["trial_time"]))
+    times = {"demonstrator": demo_times, **policy_times(load_run(run)[1])}
     table = {}
     for name, t in times.items():
         table[name] = {"mean": statistics.mean(t), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,

@@ -25,7 +25,6 @@ pipeline for CI, it does not reproduce the numbers.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import time
@@ -37,9 +36,9 @@ from appl.datasets.interaction import Segment
 from appl.episode.runner import EpisodeConfig
 from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
-from appl.eval.report import write_report
+from appl.eval.report import load_run, write_report
 from appl.eval.runner import evaluate
-from appl.eval.stats import clean, welch
+from appl.eval.stats import clean, policy_times, welch
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
@@ -110,12 +109,7 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> 
 
 
 def _course_table(run: Path, names: list[str]) -> dict:
-    with open(run / "rows.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    times: dict[str, list[float]] = {n: [] for n in names}
-    for r in rows:
-        if r["policy"] in times:
-            times[r["policy"]].append(float(r["trial_time"]))
+    times = policy_times(load_run(run)[1])
     table = {}
     for n in names:
         t = times[n]

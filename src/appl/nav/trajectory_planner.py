@@ -195,6 +195,18 @@ def cost_sats(costs):
 
 
 # ------------------------------------------------------------------------------------------ footprint (C.2)
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _map_cell(wx, wy, ox, oy, res, nx, ny):
+    """worldToMap: the cell of (wx, wy), or (-1, -1) off the map."""
+    if wx < ox or wy < oy:
+        return -1, -1
+    mx = int((wx - ox) / res)
+    my = int((wy - oy) / res)
+    if mx >= nx or my >= ny:
+        return -1, -1
+    return mx, my
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _line_cost(costs, x0, y0, x1, y1):
     """CostmapModel::lineCost over base_local_planner's LineIterator (both ends included)."""
@@ -247,11 +259,8 @@ def footprint_cost(costs, ox, oy, res, fp, x, y, th, near, near_k, occ_floor=0.0
     is free the cost is 0; when it holds no lethal cell and the caller's running maximum `occ_floor` is
     already 253, the perimeter cannot change that maximum and `occ_floor` is returned. Both are exact."""
     nx, ny = costs.shape
-    if x < ox or y < oy:
-        return -3.0
-    cmx = int((x - ox) / res)
-    cmy = int((y - oy) / res)
-    if cmx >= nx or cmy >= ny:
+    cmx, cmy = _map_cell(x, y, ox, oy, res, nx, ny)
+    if cmx < 0:
         return -3.0
     if near_k > 0 and near_k <= cmx < nx - near_k and near_k <= cmy < ny - near_k:
         # every perimeter cell lies within near_k cells of the centre: if that box is free the cost is 0
@@ -295,18 +304,6 @@ def _new_vel(vg, vi, a, dt):
     if vg - vi >= 0:
         return min(vg, vi + a * dt)
     return max(vg, vi - a * dt)
-
-
-@nb.njit(cache=True, inline="always", error_model="numpy")
-def _map_cell(wx, wy, ox, oy, res, nx, ny):
-    """worldToMap: the cell of (wx, wy), or (-1, -1) off the map."""
-    if wx < ox or wy < oy:
-        return -1, -1
-    mx = int((wx - ox) / res)
-    my = int((wy - oy) / res)
-    if mx >= nx or my >= ny:
-        return -1, -1
-    return mx, my
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
@@ -532,22 +529,20 @@ def create_trajectories(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y
         if c >= 0 and (c <= best_cost or best_cost < 0) and (th_s > dvth or th_s < -dvth):
             xr = end[0] + heading_lookahead * math.cos(end[2])
             yr = end[1] + heading_lookahead * math.sin(end[2])
-            if xr >= ox and yr >= oy:
-                mx = int((xr - ox) / res)
-                my = int((yr - oy) / res)
-                if mx < nx and my < ny:
-                    ahead = float(gdist[mx, my])
-                    if ahead < heading_dist:
-                        if th_s < 0 and flags[2] == 0:
-                            best_cost = c
-                            best_vx = 0.0
-                            best_vth = lim
-                            heading_dist = ahead
-                        elif th_s > 0 and flags[3] == 0:
-                            best_cost = c
-                            best_vx = 0.0
-                            best_vth = lim
-                            heading_dist = ahead
+            mx, my = _map_cell(xr, yr, ox, oy, res, nx, ny)
+            if mx >= 0:
+                ahead = float(gdist[mx, my])
+                if ahead < heading_dist:
+                    if th_s < 0 and flags[2] == 0:
+                        best_cost = c
+                        best_vx = 0.0
+                        best_vth = lim
+                        heading_dist = ahead
+                    elif th_s > 0 and flags[3] == 0:
+                        best_cost = c
+                        best_vx = 0.0
+                        best_vth = lim
+                        heading_dist = ahead
         th_s += dvth
     if best_cost >= 0:
         if not best_vx > 0:
