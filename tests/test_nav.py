@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from appl.nav.costmap import Costmap2D, CostmapConfig, cell_distance, inflation_kernel, pad_footprint, polygon_radii
-from appl.nav.navfn import navfn_plan
+from appl.nav.navfn import POT_HIGH, navfn_plan, work_arrays
 from appl.nav.params import APPL_SPACE
 from appl.nav.trajectory_planner import (
     PlannerParams,
@@ -144,6 +144,25 @@ def test_navfn_plans_around_a_wall_and_fails_when_enclosed():
     c[30, 30:51] = 254
     c[50, 30:51] = 254
     assert navfn_plan(c, (0.0, 0.0), 0.05, (0.5, 0.5), (2.0, 2.0)) is None
+
+
+def test_navfn_reused_work_arrays_plan_like_fresh_ones():
+    """The potential and pending arrays kept between plans are restored after each plan (also a failed one), so
+    a sequence of plans on changing maps equals planning each with fresh arrays."""
+    rng = np.random.default_rng(3)
+    work = work_arrays(90 * 70)
+    for _ in range(25):
+        c = np.zeros((90, 70), np.uint8)
+        for _k in range(int(rng.integers(0, 25))):
+            x, y, r = int(rng.integers(0, 90)), int(rng.integers(0, 70)), int(rng.integers(1, 9))
+            c[max(0, x - r):x + r, max(0, y - r):y + r] = rng.choice([254, 253, 180, 60, 255])
+        s, g = tuple(rng.uniform(0.1, 3.4, 2)), tuple(rng.uniform(0.1, 3.4, 2))
+        fresh = navfn_plan(c, (0.0, 0.0), 0.05, s, g)
+        reused = navfn_plan(c, (0.0, 0.0), 0.05, s, g, work=work)
+        assert (fresh is None) == (reused is None)
+        if fresh is not None:
+            assert np.array_equal(fresh, reused)
+        assert (work[0] == np.float32(POT_HIGH)).all() and not work[1].any()
 
 
 def _planner_scene(lethal_cells=(), v=0.0, w=0.0, params=None):

@@ -45,18 +45,20 @@ def _navfn_costs(cmap, allow_unknown):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _propagate(cost, nx, ny, source, target, cycles):
+def _propagate(cost, nx, ny, source, target, cycles, pot, pending, touched):
     """navfn propNavFnDijkstra from `source` (the robot) until `target` (the goal) has a potential.
 
     The three priority blocks (current, next, over threshold) live in one (3, PRIORITY_BUF) array and are
-    swapped by index, which keeps the loop free of array reassignments."""
+    swapped by index, which keeps the loop free of array reassignments. `pot` (all POT_HIGH) and `pending` (all
+    False) are work arrays kept between plans; every cell given a potential is listed in `touched`, so that
+    `_reset` can restore them in time proportional to the search, not to the map. Returns (reached, n_touched)."""
     ns = nx * ny
-    pot = np.full(ns, POT_HIGH, dtype=np.float32)
-    pending = np.zeros(ns, dtype=np.bool_)
     bufs = np.empty((3, PRIORITY_BUF), dtype=np.int32)
     ends = np.zeros(3, dtype=np.int64)
     ic, inx, iov = 0, 1, 2  # which row is current / next / over
     pot[source] = 0.0
+    touched[0] = source
+    nt = 1
     for n in (source + 1, source - 1, source - nx, source + nx):
         if 0 <= n < ns and not pending[n] and cost[n] < COST_OBS:
             bufs[ic, ends[ic]] = n
@@ -93,6 +95,9 @@ def _propagate(cost, nx, ny, source, target, cycles):
                 v = np.float32(-0.2301) * dd * dd + np.float32(0.5307) * dd + np.float32(0.7040)
                 p = ta + hf * v
             if p < pot[n]:
+                if pot[n] >= POT_HIGH:
+                    touched[nt] = n
+                    nt += 1
                 pot[n] = p
                 row = inx if p < cur_t else iov
                 e = ends[row]
@@ -111,15 +116,24 @@ def _propagate(cost, nx, ny, source, target, cycles):
         if pot[target] < POT_HIGH:
             reached = True
             break
-    return pot, reached
+    for r in range(3):  # cells still queued keep their pending flag: clear it for the next plan
+        for q in range(ends[r]):
+            pending[bufs[r, q]] = False
+    return reached, nt
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _grad_cell(pot, gx, gy, n, nx, ns):
-    if gx[n] + gy[n] > 0.0:
-        return
+def _reset(pot, touched, nt):
+    for q in range(nt):
+        pot[touched[q]] = POT_HIGH
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _grad_cell(pot, n, nx, ns):
+    """navfn gradCell: the normalised potential gradient at cell n (0, 0 on the first and last rows). navfn
+    caches it per cell; it depends on `pot` alone, so computing it afresh gives the same numbers."""
     if n < nx or n > ns - nx:
-        return
+        return 0.0, 0.0
     cv = pot[n]
     dx = 0.0
     dy = 0.0
@@ -143,16 +157,14 @@ def _grad_cell(pot, gx, gy, n, nx, ns):
             dy += cv - pot[n + nx]
     norm = math.hypot(dx, dy)
     if norm > 0:
-        gx[n] = dx / norm
-        gy[n] = dy / norm
+        return np.float32(dx / norm), np.float32(dy / norm)
+    return 0.0, 0.0
 
 
 @nb.njit(cache=True, error_model="numpy")
 def _calc_path(pot, nx, ny, start, goal_x, goal_y, cycles):
     """navfn calcPath: descend from `start` (the navigation goal) to the source; returns (k, 2) float cells."""
     ns = nx * ny
-    gx = np.zeros(ns, dtype=np.float32)
-    gy = np.zeros(ns, dtype=np.float32)
     path = np.empty((cycles + 1, 2), dtype=np.float64)
     npath = 0
     stc = start
@@ -190,15 +202,15 @@ def _calc_path(pot, nx, ny, start, goal_x, goal_y, cycles):
             if pot[stc] >= POT_HIGH:
                 return path[:0]
         else:
-            _grad_cell(pot, gx, gy, stc, nx, ns)
-            _grad_cell(pot, gx, gy, stc + 1, nx, ns)
-            _grad_cell(pot, gx, gy, stcnx, nx, ns)
-            _grad_cell(pot, gx, gy, stcnx + 1, nx, ns)
-            x1 = (1.0 - dx) * gx[stc] + dx * gx[stc + 1]
-            x2 = (1.0 - dx) * gx[stcnx] + dx * gx[stcnx + 1]
+            g00x, g00y = _grad_cell(pot, stc, nx, ns)
+            g10x, g10y = _grad_cell(pot, stc + 1, nx, ns)
+            g01x, g01y = _grad_cell(pot, stcnx, nx, ns)
+            g11x, g11y = _grad_cell(pot, stcnx + 1, nx, ns)
+            x1 = (1.0 - dx) * g00x + dx * g10x
+            x2 = (1.0 - dx) * g01x + dx * g11x
             x = (1.0 - dy) * x1 + dy * x2
-            y1 = (1.0 - dx) * gy[stc] + dx * gy[stc + 1]
-            y2 = (1.0 - dx) * gy[stcnx] + dx * gy[stcnx + 1]
+            y1 = (1.0 - dx) * g00y + dx * g10y
+            y2 = (1.0 - dx) * g01y + dx * g11y
             y = (1.0 - dy) * y1 + dy * y2
             if x == 0.0 and y == 0.0:
                 return path[:0]
@@ -221,13 +233,14 @@ def _calc_path(pot, nx, ny, start, goal_x, goal_y, cycles):
 
 
 def navfn_plan(costs: np.ndarray, origin: tuple[float, float], res: float, start: tuple[float, float],
-               goal: tuple[float, float], allow_unknown: bool = True, navfn_costs: np.ndarray | None = None
-               ) -> np.ndarray | None:
+               goal: tuple[float, float], allow_unknown: bool = True, navfn_costs: np.ndarray | None = None,
+               work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
     """A plan (k, 2) in world coordinates from `start` (robot) to `goal`, or None if navfn fails.
 
     costs is a costmap [mx, my]; the robot's own cell is treated as free (NavfnROS clearRobotCell).
     `navfn_costs` may pass the translated costs of this costmap (`_navfn_costs(costs)`) to skip the translation
-    when the costmap did not change since the last plan; it is restored before returning."""
+    when the costmap did not change since the last plan; it is restored before returning. `work` may pass the
+    (potential, pending, touched) arrays of `work_arrays(nx * ny)` to reuse; they are restored too."""
     nx, ny = costs.shape
     ox, oy = origin
     smx, smy = int((start[0] - ox) / res), int((start[1] - oy) / res)
@@ -241,13 +254,20 @@ def navfn_plan(costs: np.ndarray, origin: tuple[float, float], res: float, start
     if 0 < smx < nx - 1 and 0 < smy < ny - 1:
         cost[source] = COST_NEUTRAL  # the robot cell, cleared to FREE_SPACE, translates to COST_NEUTRAL
     cycles = max(nx * ny // 20, nx + ny)
+    pot, pending, touched = work if work is not None else work_arrays(nx * ny)
+    nt = 0
     try:
-        pot, reached = _propagate(cost, nx, ny, source, target, cycles)
+        reached, nt = _propagate(cost, nx, ny, source, target, cycles, pot, pending, touched)
+        cells = _calc_path(pot, nx, ny, target, float(smx), float(smy), nx * ny // 2) if reached else None
     finally:
         cost[source] = saved
-    if not reached:
+        if nt > 0:
+            _reset(pot, touched, nt)
+        else:  # interrupted inside the search: restore the work arrays in full
+            pot[:] = POT_HIGH
+            pending[:] = False
+    if cells is None:
         return None
-    cells = _calc_path(pot, nx, ny, target, float(smx), float(smy), nx * ny // 2)
     if len(cells) == 0:
         return None
     # navfn writes origin + cell * res (no half-cell offset); robot -> goal order; the goal pose appended
@@ -258,6 +278,11 @@ def navfn_plan(costs: np.ndarray, origin: tuple[float, float], res: float, start
     return pts
 
 
+def work_arrays(ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """navfn's potential (all POT_HIGH), pending flags (all False) and the list of touched cells."""
+    return np.full(ns, POT_HIGH, dtype=np.float32), np.zeros(ns, dtype=np.bool_), np.empty(ns + 1, dtype=np.int32)
+
+
 class NavfnPlanner:
     """navfn bound to one costmap; keeps the translated costs while the costmap's version is unchanged."""
 
@@ -265,10 +290,13 @@ class NavfnPlanner:
         self.allow_unknown = allow_unknown
         self._version: int | None = None
         self._costs: np.ndarray | None = None
+        self._work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def plan(self, costmap, start: tuple[float, float], goal: tuple[float, float]) -> np.ndarray | None:
         if self._version != costmap.version or self._costs is None:
             self._costs = _navfn_costs(costmap.costs, self.allow_unknown)
             self._version = costmap.version
+        if self._work is None or self._work[0].size != costmap.costs.size:
+            self._work = work_arrays(costmap.costs.size)
         return navfn_plan(costmap.costs, (costmap.ox, costmap.oy), costmap.res, start, goal, self.allow_unknown,
-                          self._costs)
+                          self._costs, self._work)
