@@ -5,13 +5,16 @@ import torch
 from torch import nn
 
 from appl.learners.context import (
+    ConvScanNet,
     ModeFilter,
+    ScanAugment,
     appld_features,
     appli_features,
     confident_context,
     edl_loss,
     edl_outputs,
     kl_dirichlet_uniform,
+    path_bearing_ok,
     train_classifier,
 )
 
@@ -55,3 +58,42 @@ def test_scan_features():
     assert a.shape == (718,) and a.max() == 30.0 and a.min() == 1.0
     b = appli_features(scan)
     assert b.shape == (640,) and np.isclose(b.max(), 0.2) and b.min() >= 0.0
+
+
+def test_scan_augment_shifts_mirrors_and_keeps_the_centre_crop_for_evaluation():
+    full = np.tile(np.linspace(0.0, 1.0, 720, dtype=np.float32), (64, 1))
+    aug = ScanAugment(640, max_shift=27, mirror=True, noise=0.01)
+    out = aug(full, np.random.default_rng(0))
+    assert out.shape == (64, 640) and out.min() >= 0.0 and out.max() <= 1.0
+    starts = np.round(np.minimum(out[:, 0], out[:, -1]) * 719)  # first beam index of each crop
+    assert starts.min() >= 40 - 27 - 8 and starts.max() <= 40 + 27 + 8 and len(np.unique(starts)) > 5
+    assert (out[:, 0] > out[:, -1]).any() and (out[:, 0] < out[:, -1]).any()  # some mirrored, some not
+    assert np.array_equal(aug.eval_view(full), full[:, 40:680])
+
+
+def test_path_bearing_rule_sends_sharp_turns_to_the_default_context():
+    ahead = np.stack([0.2 * np.arange(1, 11), np.zeros(10)], axis=1)
+    assert path_bearing_ok(ahead) and path_bearing_ok(None)
+    assert not path_bearing_ok(ahead[:, ::-1])  # the path leaves at 90 degrees
+    behind = -ahead
+    assert not path_bearing_ok(behind)
+
+
+def test_appli_policy_falls_back_to_default_when_the_path_turns_away():
+    from appl.nav.params import APPL_SPACE
+    from appl.policies.base import MetaObservation
+    from appl.policies.library import ParameterLibraryPolicy
+
+    torch.manual_seed(0)
+    net = ConvScanNet(640, 1)
+    with torch.no_grad():
+        net.head.bias.fill_(50.0)  # overwhelming evidence for context 1 on any scan
+    theta1 = APPL_SPACE.validate({"max_vel_x": 1.5}, "raise")
+    pol = ParameterLibraryPolicy("appli", {1: theta1}, net, APPL_SPACE, window=1, path_check=True)
+    scan = np.full(720, 2.0)
+    straight = np.stack([0.2 * np.arange(1, 11), np.zeros(10)], axis=1)
+    obs = MetaObservation(0.0, scan, np.zeros(720), np.zeros(3), np.zeros(2), np.zeros(2), 0.0,
+                          APPL_SPACE.default, straight)
+    assert np.array_equal(pol(obs), theta1)
+    obs.plan_ahead = straight[:, ::-1]
+    assert np.array_equal(pol(obs), APPL_SPACE.default)

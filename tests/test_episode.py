@@ -130,3 +130,15 @@ def test_exact_optimisations_are_exact_for_other_parameter_sets(overrides):
     b = run_episode(w, FixedPolicy(theta), seed=2, config=plain)
     for k in ("x", "y", "yaw", "cmd_v", "cmd_w"):
         assert np.array_equal(a.log[k], b.log[k]), k
+
+
+def test_plan_ahead_is_the_plan_resampled_in_the_robot_frame():
+    from appl.episode.runner import plan_ahead
+
+    plan = np.stack([np.linspace(0.0, 5.0, 101), np.full(101, 1.0)], axis=1)  # along +x at y = 1
+    pts = plan_ahead(plan, np.array([1.0, 1.0, np.pi / 2]))  # robot on the plan, facing +y
+    assert pts.shape == (10, 2)
+    # +x in the world is -y in the frame of a robot facing +y
+    assert np.allclose(pts[:, 0], 0.0, atol=1e-9) and np.allclose(pts[:, 1], -0.2 * np.arange(1, 11))
+    assert plan_ahead(plan, np.array([4.7, 1.0, 0.0])).shape == (1, 2)  # 0.3 m of plan left
+    assert plan_ahead(None, np.zeros(3)) is None

@@ -81,6 +81,26 @@ def local_goal_angle(plan: np.ndarray | None, pose: np.ndarray, goal: tuple[floa
     return math.atan2(math.sin(a), math.cos(a))
 
 
+def plan_ahead(plan: np.ndarray | None, pose: np.ndarray, n: int = 10, spacing: float = 0.2) -> np.ndarray | None:
+    """The global plan from its point closest to the robot, resampled every `spacing` m (the first point one
+    spacing ahead), in the robot frame: (<= n, 2). None without a plan."""
+    if plan is None or len(plan) < 2:
+        return None
+    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+    i0 = int(np.argmin(np.hypot(plan[:, 0] - x, plan[:, 1] - y)))
+    pts = plan[i0:]
+    if len(pts) < 2:
+        return None
+    acc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1])))])
+    s = spacing * np.arange(1, n + 1)
+    s = s[s <= acc[-1]]
+    if len(s) == 0:
+        return None
+    px, py = np.interp(s, acc, pts[:, 0]) - x, np.interp(s, acc, pts[:, 1]) - y
+    c, sn = math.cos(yaw), math.sin(yaw)
+    return np.stack([c * px + sn * py, -sn * px + c * py], axis=1)
+
+
 class Simulation:
     """One trial in progress: world -> laser -> navigation stack -> robot, advanced one controller tick at a time.
 
@@ -151,7 +171,7 @@ class Simulation:
         pose = self.pose()
         angle = local_goal_angle(self.nav.plan, pose, self.world.goal, self.cfg.local_goal_lookahead)
         return MetaObservation(self.t, self.sense(), self.angles, pose, np.array([s.v, s.w]),
-                               np.array(self.world.goal), angle, self.nav.theta.copy())
+                               np.array(self.world.goal), angle, self.nav.theta.copy(), plan_ahead(self.nav.plan, pose))
 
     def set_params(self, theta: np.ndarray) -> np.ndarray:
         """dynamic_reconfigure of the stack; whatever comes in is clipped into Theta."""

@@ -7,7 +7,8 @@
    segmentation and the confidence measure)".
 2. Learning. APPLI on each data set: one context per intervention (per region for D), BC per context (CMA-ES),
    the EDL classifier. Each library is saved twice: with the confidence rule (epsilon_u = 0.8, "+c") and
-   without it (epsilon_u = 0: the classifier's context is always used, the default never comes back).
+   without it (epsilon_u = 0 and no path-bearing test: the classifier's context is always used, the default
+   never comes back).
 3. The seed's Table "APPLI Traversal Time": Default, Type A, Type A+B, Full Demo (all with confidence), under
    the physical-course protocol on the training course and on an unseen course with the same kinds of region in
    another order; mean +- std over trials and Welch t-tests against the default.
@@ -27,12 +28,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 
-from appl.datasets.interaction import Segment
+from appl.datasets.interaction import InteractionDataset, Segment
 from appl.episode.runner import EpisodeConfig
 from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
@@ -98,12 +100,19 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> 
         meta = ParameterLibraryPolicy.load(with_c).meta
         print(f"APPLI ({label}): reusing {with_c}")
         return with_c, without_c, meta
+    data_dir = out / "interactions" / slug
+    if data_dir.exists():
+        shutil.rmtree(data_dir)  # a fresh learning run: its own data (the libraries above were missing)
+    data = InteractionDataset(data_dir, create=True)
+    for seg in segments:
+        data.append(seg)
     policy, info = learn_appli(segments, cfg)
-    info = {**info, "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
-                                  "reset_state": s.meta.get("reset_state")} for s in segments]}
+    info = {**info, "data": str(data_dir),
+            "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
+                          "reset_state": s.meta.get("reset_state")} for s in segments]}
     policy.meta = info
     policy.save(with_c)
-    policy.epsilon_u = 0.0
+    policy.epsilon_u, policy.path_check = 0.0, False  # without the confidence measure: never the default
     policy.save(without_c)
     return with_c, without_c, info
 
@@ -149,7 +158,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     train = make_course(train_kinds, seed=seed)
     cfg = EpisodeConfig(time_limit=200.0)
     cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=cma_iters, workers=workers or 0)
-    acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 60, lr=1e-3 if quick else 3e-4)
+    acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 500, lr=1e-3 if quick else 3e-4)
     rules = InterventionRules(max_interventions=3 if quick else 10)
 
     # 1-2. interaction and learning

@@ -17,21 +17,36 @@ import numpy as np
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
-from appl.learners.context import ConvScanNet, appli_features, train_classifier
+from appl.learners.context import ConvScanNet, ScanAugment, appli_features, train_classifier
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.library import ParameterLibraryPolicy
 
 
 @dataclass
 class APPLIConfig:
+    """APPLI settings; the classifier defaults are the authors' deployed ones (appl_reference Part B 3.3).
+
+    cma: CMA-ES settings of the per-intervention behaviour cloning. epsilon_u: the confidence threshold of Eq. 6.
+    classifier_epochs, lr, batch, val_frac: EDL training (Adam). kl_annealing_epochs: lambda_t = min(1, t / this);
+    0 = lambda 1 from the start, as the authors' code ran. weight_decay: Adam L2 (the authors: none).
+    augment: the authors' mirror / +-0.05 m noise / +-10 degree crop-shift augmentations. path_check: context 0
+    also when the global path turns pi/3 or more away within its first metre (their validity test).
+    window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). use_confidence: False = the seed's
+    ablation without the confidence measure."""
+
     cma: CMAConfig = field(default_factory=CMAConfig)
     epsilon_u: float = 0.8
-    classifier_epochs: int = 60
+    classifier_epochs: int = 500
     lr: float = 3e-4
-    weight_decay: float = 0.005
+    batch: int = 32
+    val_frac: float = 0.2
+    kl_annealing_epochs: int = 0
+    weight_decay: float = 0.0
+    augment: bool = True
+    path_check: bool = True
     window: int = 3
     h: tuple[float, float] = (1.0, 1.0)
-    use_confidence: bool = True  # False = the seed's ablation "without the confidence measure"
+    use_confidence: bool = True
 
 
 def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, space: ParamSpace = APPL_SPACE,
@@ -45,11 +60,20 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         theta, loss, _ = clone_parameters(seg, space, cfg.cma, cfg.h)
         library[k], losses[k] = theta, loss
         log(f"APPLI: intervention {k} (type {seg.meta.get('type', '?')}, {len(seg)} steps): BC loss {loss:.4f}")
-    x = np.vstack([appli_features(s.scan) for s in interventions])
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
-    net = ConvScanNet(x.shape[1], len(interventions))
-    stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=32,
-                             weight_decay=cfg.weight_decay)
+    net = ConvScanNet(640, len(interventions))
+    if cfg.augment:
+        # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy 640-beam crop
+        x = np.vstack([appli_features(s.scan, beams=s.scan.shape[1]) for s in interventions])
+        per_degree = x.shape[1] / 270.0
+        aug = ScanAugment(640, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
+    else:
+        x, aug = np.vstack([appli_features(s.scan) for s in interventions]), None
+    stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
+                             annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
+                             val_frac=cfg.val_frac, augment=aug)
     info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0}
     eps = cfg.epsilon_u if cfg.use_confidence else 0.0
-    return ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info), info
+    policy = ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info,
+                                    path_check=cfg.path_check and cfg.use_confidence)
+    return policy, info

@@ -7,13 +7,20 @@
   alpha = e + 1, S = sum alpha, belief uncertainty u = K / S, confidence = 1 - u; loss = the expected
   cross-entropy sum_k y_k (psi(S) - psi(alpha_k)) + lambda_t KL(Dir(alpha~) || Dir(1)), lambda_t =
   min(1, epoch / annealing_epochs).
-* The confidence rule (seed Eq. 6): context c if confidence >= epsilon_u (0.8), else the default context 0.
+  As the authors' deployed code (Part B 3.3): Adam 3e-4, 500 epochs, batch 32, an 80/20 split, lambda = 1 from
+  the first step (their annealing step came out as 1), and the augmentations random mirror (p = 0.5), uniform
+  noise of +-0.05 m on the scan and a random shift of the 640-beam crop by up to +-10 degrees. Not ported: their
+  +-0.10 m translation augmentation (a ray re-projection of the scan).
+* The confidence rule (seed Eq. 6): context c if confidence >= epsilon_u (0.8), else the default context 0;
+  as deployed by the authors, also context 0 when the global path's mean bearing over its first metre (five
+  points 0.2 m apart) is pi/3 or more off the robot's heading (`path_bearing_ok`).
 * The mode filter (seed Eq. 4): the most frequent context over the last p predictions.
 """
 
 from __future__ import annotations
 
 from collections import Counter, deque
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -45,6 +52,50 @@ def appli_features(scan: np.ndarray, beams: int = 640, clip: float = 5.0) -> np.
     a = (n - beams) // 2
     feats = np.clip(out[:, a:a + beams], 0.0, clip) / clip
     return feats.astype(np.float32) if np.ndim(scan) > 1 else feats[0].astype(np.float32)
+
+
+def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = 640, max_shift: int = 0,
+                 mirror: bool = False, noise: float = 0.0) -> np.ndarray:
+    """A training batch from full-width APPLI features (`appli_features(scan, beams=scan width)`): the centre
+    crop of `beams` shifted by a random U{-max_shift..max_shift} beams per sample, mirrored with p = 0.5, plus
+    uniform noise of +-`noise` (feature units, i.e. metres / 5), clipped back to [0, 1]."""
+    n, width = feats_full.shape
+    a = (width - beams) // 2
+    shift = rng.integers(-max_shift, max_shift + 1, n) if max_shift > 0 else np.zeros(n, dtype=np.int64)
+    shift = np.clip(shift, -a, width - beams - a)
+    idx = a + shift[:, None] + np.arange(beams)[None, :]
+    out = np.take_along_axis(feats_full, idx, axis=1)
+    if mirror:
+        flip = rng.random(n) < 0.5
+        out[flip] = out[flip, ::-1]
+    if noise > 0:
+        out = np.clip(out + rng.uniform(-noise, noise, out.shape), 0.0, 1.0)
+    return out.astype(np.float32)
+
+
+@dataclass
+class ScanAugment:
+    """`scan_augment` as a training-batch maker for `train_classifier`; `eval_view` is the plain centre crop."""
+
+    beams: int = 640
+    max_shift: int = 0
+    mirror: bool = False
+    noise: float = 0.0
+
+    def __call__(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return scan_augment(x, rng, self.beams, self.max_shift, self.mirror, self.noise)
+
+    def eval_view(self, x: np.ndarray) -> np.ndarray:
+        return scan_augment(x, np.random.default_rng(0), self.beams)
+
+
+def path_bearing_ok(plan_ahead: np.ndarray | None, k: int = 5, limit: float = np.pi / 3) -> bool:
+    """The authors' validity test: the mean bearing of the first k points of the robot-frame global path
+    (resampled 0.2 m apart) lies within +-limit. No path known: the test cannot apply and passes."""
+    if plan_ahead is None or len(plan_ahead) == 0:
+        return True
+    pts = np.asarray(plan_ahead)[:k]
+    return bool(abs(float(np.mean(np.arctan2(pts[:, 1], pts[:, 0])))) < limit)
 
 
 # ---------------------------------------------------------------------------------------------- networks
@@ -85,27 +136,32 @@ def kl_dirichlet_uniform(alpha: torch.Tensor) -> torch.Tensor:
 
 
 def edl_loss(logits: torch.Tensor, y: torch.Tensor, epoch: int, annealing_epochs: int = 10) -> torch.Tensor:
-    """Sensoy's Eq. 4 (Bayes risk of the cross-entropy) + annealed KL on the misleading evidence."""
+    """Sensoy's Eq. 4 (Bayes risk of the cross-entropy) + annealed KL on the misleading evidence:
+    lambda = min(1, epoch / annealing_epochs), or 1 throughout when annealing_epochs <= 0 (APPLI as deployed)."""
     k = logits.shape[1]
     onehot = nn.functional.one_hot(y, k).float()
     alpha = nn.functional.softplus(logits) + 1.0
     s = alpha.sum(dim=1, keepdim=True)
     data = (onehot * (torch.digamma(s) - torch.digamma(alpha))).sum(dim=1)
     alpha_tilde = (alpha - 1) * (1 - onehot) + 1
-    lam = min(1.0, epoch / max(annealing_epochs, 1))
+    lam = 1.0 if annealing_epochs <= 0 else min(1.0, epoch / annealing_epochs)
     return (data + lam * kl_dirichlet_uniform(alpha_tilde)).mean()
 
 
 def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: bool, epochs: int = 100,
                      lr: float = 1e-3, batch: int = 64, seed: int = 0, annealing_epochs: int = 10,
-                     weight_decay: float = 0.0) -> dict:
-    """Train on (x, y); returns {"train_acc", "val_acc"} on a 75/25 split."""
+                     weight_decay: float = 0.0, val_frac: float = 0.25, augment: ScanAugment | None = None) -> dict:
+    """Train on (x, y); returns {"train_acc", "val_acc"} on a (1 - val_frac) / val_frac split.
+
+    `augment` (a ScanAugment on full-width features), if given, makes each training batch; accuracy is then
+    measured on its `eval_view` (the centre crop the deployed policy sees)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     idx = rng.permutation(len(x))
-    n_val = max(1, len(x) // 4) if len(x) >= 8 else 0
+    n_val = max(1, int(round(len(x) * val_frac))) if len(x) >= 8 else 0
     val, tr = idx[:n_val], idx[n_val:]
-    xt = torch.as_tensor(x, dtype=torch.float32)
+    x = np.asarray(x, dtype=np.float32)
+    xt = torch.as_tensor(x)
     yt = torch.as_tensor(y, dtype=torch.long)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     for epoch in range(epochs):
@@ -113,7 +169,8 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
         perm = tr[rng.permutation(len(tr))]
         for i in range(0, len(perm), batch):
             b = perm[i:i + batch]
-            logits = net(xt[b])
+            xb = torch.as_tensor(augment(x[b], rng)) if augment is not None else xt[b]
+            logits = net(xb)
             loss = edl_loss(logits, yt[b], epoch, annealing_epochs) if evidential else \
                 nn.functional.cross_entropy(logits, yt[b])
             opt.zero_grad()
@@ -121,7 +178,8 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
             opt.step()
     net.eval()
     with torch.no_grad():
-        pred = net(xt).argmax(dim=1).numpy()
+        xe = torch.as_tensor(augment.eval_view(x)) if augment is not None else xt
+        pred = net(xe).argmax(dim=1).numpy()
     return {"train_acc": float((pred[tr] == y[tr]).mean()),
             "val_acc": float((pred[val] == y[val]).mean()) if n_val else float("nan")}
 

@@ -27,6 +27,9 @@ class MetaObservation:
     goal: np.ndarray  # (x, y)
     local_goal_angle: float  # angle of the local goal (1 m ahead on the global plan) in the robot frame
     prev_theta: np.ndarray
+    # the global plan ahead in the robot frame, resampled 0.2 m apart from the closest plan point (10 points, fewer
+    # near the goal); None when there is no plan
+    plan_ahead: np.ndarray | None = None
 
 
 @runtime_checkable

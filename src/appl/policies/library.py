@@ -4,7 +4,8 @@ per context. APPLD: an MLP classifier + the mode filter (Eq. 4). APPLI: an EDL c
 
 File format (torch.save dict, atomic): format "appl-policy", version 1, kind "library", variant "appld" or
 "appli", the Theta declaration, the library (context -> theta, context 0 = default for APPLI), the classifier
-(architecture name, input size, number of contexts, state_dict), epsilon_u, the mode-filter window p.
+(architecture name, input size, number of contexts, state_dict), epsilon_u, the mode-filter window p, and
+path_check (APPLI's path-bearing validity test; absent in older files = off).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from appl.learners.context import (
     appld_mlp,
     appli_features,
     confident_context,
+    path_bearing_ok,
 )
 from appl.nav.params import ParamError, ParamSpace
 from appl.policies.base import MetaObservation
@@ -29,7 +31,8 @@ from appl.policies.neural import FORMAT, VERSION, save_blob, space_from_dict, sp
 
 class ParameterLibraryPolicy:
     def __init__(self, variant: str, library: dict[int, np.ndarray], net: torch.nn.Module, space: ParamSpace,
-                 window: int = 3, epsilon_u: float = 0.8, meta: dict | None = None, name: str | None = None):
+                 window: int = 3, epsilon_u: float = 0.8, meta: dict | None = None, name: str | None = None,
+                 path_check: bool = False):
         if variant not in ("appld", "appli"):
             raise ValueError(f"variant must be 'appld' or 'appli', got {variant!r}")
         self.variant = variant
@@ -40,6 +43,7 @@ class ParameterLibraryPolicy:
         self.net = net.eval()
         self.window = window
         self.epsilon_u = epsilon_u
+        self.path_check = bool(path_check) and variant == "appli"  # APPLI: unsure when the path turns away
         self.filter = ModeFilter(window)
         self.meta = meta or {}
         self.name = name or variant
@@ -61,7 +65,10 @@ class ParameterLibraryPolicy:
         return int(confident_context(logits, self.epsilon_u, offset=1)[0])
 
     def __call__(self, obs: MetaObservation) -> np.ndarray:
-        c = self.filter(self.predict(obs.scan))
+        c = self.predict(obs.scan)
+        if self.path_check and not path_bearing_ok(obs.plan_ahead):
+            c = 0
+        c = self.filter(c)
         self.contexts.append(c)
         return self.library[c].copy() if c in self.library else self.space.default.copy()
 
@@ -76,7 +83,7 @@ class ParameterLibraryPolicy:
         blob = {"format": FORMAT, "version": VERSION, "kind": "library", "variant": self.variant,
                 "space": space_to_dict(self.space), "library": {str(c): th.tolist() for c, th in self.library.items()},
                 "classifier": {"arch": arch, "n_in": int(n_in), "k": int(k), "state_dict": self.net.state_dict()},
-                "epsilon_u": self.epsilon_u, "window": self.window, "meta": self.meta}
+                "epsilon_u": self.epsilon_u, "window": self.window, "path_check": self.path_check, "meta": self.meta}
         return save_blob(blob, path)
 
     @classmethod
@@ -101,5 +108,5 @@ class ParameterLibraryPolicy:
         net.load_state_dict(c["state_dict"])
         lib = {int(k): np.array(v) for k, v in blob["library"].items()}
         return cls(blob["variant"], lib, net, file_space, blob["window"], blob["epsilon_u"], blob.get("meta"),
-                   name=path.stem)
+                   name=path.stem, path_check=blob.get("path_check", False))
 
