@@ -65,18 +65,21 @@ class EpisodeResult:
                 "aborted": self.aborted, "wall_time": round(self.wall_time, 4)}
 
 
+def _plan_from_closest(plan: np.ndarray, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plan from its point closest to (x, y), and the arc length along it from that point."""
+    i0 = int(np.argmin(np.hypot(plan[:, 0] - x, plan[:, 1] - y)))
+    pts = plan[i0:]
+    return pts, np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1])))])
+
+
 def local_goal_angle(plan: np.ndarray | None, pose: np.ndarray, goal: tuple[float, float], lookahead: float) -> float:
     """Angle, in the robot frame, of the point `lookahead` metres ahead along the global plan (the goal if no plan)."""
     x, y, yaw = pose
     target = goal
     if plan is not None and len(plan) > 1:
-        d = np.hypot(plan[:, 0] - x, plan[:, 1] - y)
-        i0 = int(np.argmin(d))
-        seg = np.hypot(np.diff(plan[i0:, 0]), np.diff(plan[i0:, 1]))
-        acc = np.concatenate([[0.0], np.cumsum(seg)])
-        k = int(np.searchsorted(acc, lookahead))
-        k = min(i0 + k, len(plan) - 1)
-        target = (plan[k, 0], plan[k, 1])
+        pts, acc = _plan_from_closest(plan, x, y)
+        k = min(int(np.searchsorted(acc, lookahead)), len(pts) - 1)
+        target = (pts[k, 0], pts[k, 1])
     a = math.atan2(target[1] - y, target[0] - x) - yaw
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -87,11 +90,7 @@ def plan_ahead(plan: np.ndarray | None, pose: np.ndarray, n: int = 10, spacing: 
     if plan is None or len(plan) < 2:
         return None
     x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
-    i0 = int(np.argmin(np.hypot(plan[:, 0] - x, plan[:, 1] - y)))
-    pts = plan[i0:]
-    if len(pts) < 2:
-        return None
-    acc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1])))])
+    pts, acc = _plan_from_closest(plan, x, y)
     s = spacing * np.arange(1, n + 1)
     s = s[s <= acc[-1]]
     if len(s) == 0:
