@@ -15,6 +15,7 @@ from appl.learners.context import (
     edl_outputs,
     kl_dirichlet_uniform,
     path_bearing_ok,
+    scan_augment,
     train_classifier,
 )
 
@@ -97,3 +98,17 @@ def test_appli_policy_falls_back_to_default_when_the_path_turns_away():
     assert np.array_equal(pol(obs), theta1)
     obs.plan_ahead = straight[:, ::-1]
     assert np.array_equal(pol(obs), APPL_SPACE.default)
+
+
+def test_narrow_scans_and_bad_splits_are_refused():
+    import pytest
+
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="fewer than the 640-beam crop"):
+        scan_augment(np.zeros((4, 600), np.float32), rng)
+    # a scan barely wider than the crop: shifts shrink to what it leaves, never wrap around
+    out = scan_augment(np.tile(np.arange(650, dtype=np.float32) / 650, (50, 1)), rng, max_shift=27)
+    assert out.shape == (50, 640) and out[:, 0].min() >= 0.0 and out[:, 0].max() <= 10 / 650 + 1e-6
+    net = nn.Sequential(nn.Linear(2, 2))
+    with pytest.raises(ValueError, match="val_frac"):
+        train_classifier(net, np.zeros((10, 2), np.float32), np.zeros(10, int), False, epochs=1, val_frac=1.0)

@@ -10,6 +10,7 @@ filter (Eq. 4) smooths the choice.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -60,6 +61,10 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         theta, loss, _ = clone_parameters(seg, space, cfg.cma, cfg.h)
         library[k], losses[k] = theta, loss
         log(f"APPLI: intervention {k} (type {seg.meta.get('type', '?')}, {len(seg)} steps): BC loss {loss:.4f}")
+    narrow = min(s.scan.shape[1] for s in interventions)
+    if narrow < 640:
+        raise ValueError(f"APPLI's classifier reads the central 640 beams of the scan; an intervention has only "
+                         f"{narrow} beams (record with the 720-beam, 270-degree laser)")
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
     net = ConvScanNet(640, len(interventions))
     if cfg.augment:
@@ -72,7 +77,8 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
                              val_frac=cfg.val_frac, augment=aug)
-    info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0}
+    settings = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "cma"}
+    info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0, "config": settings}
     eps = cfg.epsilon_u if cfg.use_confidence else 0.0
     policy = ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info,
                                     path_check=cfg.path_check and cfg.use_confidence)

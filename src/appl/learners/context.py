@@ -7,10 +7,10 @@
   alpha = e + 1, S = sum alpha, belief uncertainty u = K / S, confidence = 1 - u; loss = the expected
   cross-entropy sum_k y_k (psi(S) - psi(alpha_k)) + lambda_t KL(Dir(alpha~) || Dir(1)), lambda_t =
   min(1, epoch / annealing_epochs).
-  As the authors' deployed code (Part B 3.3): Adam 3e-4, 500 epochs, batch 32, an 80/20 split, lambda = 1 from
-  the first step (their annealing step came out as 1), and the augmentations random mirror (p = 0.5), uniform
-  noise of +-0.05 m on the scan and a random shift of the 640-beam crop by up to +-10 degrees. Not ported: their
-  +-0.10 m translation augmentation (a ray re-projection of the scan).
+  As the authors' deployed code (Part B 3.3): Adam 3e-4, 500 epochs, batch 32, an 80/20 split, lambda = 1
+  throughout (their lambda = min(1, step / 1) is 1 from the second batch on), and the augmentations random
+  mirror (p = 0.5), uniform noise of +-0.05 m on the scan and a random shift of the 640-beam crop by up to +-10
+  degrees. Not ported: their +-0.10 m translation augmentation (a ray re-projection of the scan).
 * The confidence rule (seed Eq. 6): context c if confidence >= epsilon_u (0.8), else the default context 0;
   as deployed by the authors, also context 0 when the global path's mean bearing over its first metre (five
   points 0.2 m apart) is pi/3 or more off the robot's heading (`path_bearing_ok`).
@@ -57,12 +57,15 @@ def appli_features(scan: np.ndarray, beams: int = 640, clip: float = 5.0) -> np.
 def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = 640, max_shift: int = 0,
                  mirror: bool = False, noise: float = 0.0) -> np.ndarray:
     """A training batch from full-width APPLI features (`appli_features(scan, beams=scan width)`): the centre
-    crop of `beams` shifted by a random U{-max_shift..max_shift} beams per sample, mirrored with p = 0.5, plus
+    crop of `beams` shifted by a random U{-max_shift..max_shift} beams per sample (max_shift is reduced to what
+    the scan's width leaves on each side), mirrored with p = 0.5, plus
     uniform noise of +-`noise` (feature units, i.e. metres / 5), clipped back to [0, 1]."""
     n, width = feats_full.shape
+    if width < beams:
+        raise ValueError(f"scan_augment: features have {width} beams, fewer than the {beams}-beam crop")
     a = (width - beams) // 2
+    max_shift = min(max_shift, a, width - beams - a)  # a crop never leaves the scan
     shift = rng.integers(-max_shift, max_shift + 1, n) if max_shift > 0 else np.zeros(n, dtype=np.int64)
-    shift = np.clip(shift, -a, width - beams - a)
     idx = a + shift[:, None] + np.arange(beams)[None, :]
     out = np.take_along_axis(feats_full, idx, axis=1)
     if mirror:
@@ -86,7 +89,8 @@ class ScanAugment:
         return scan_augment(x, rng, self.beams, self.max_shift, self.mirror, self.noise)
 
     def eval_view(self, x: np.ndarray) -> np.ndarray:
-        return scan_augment(x, np.random.default_rng(0), self.beams)
+        a = (x.shape[1] - self.beams) // 2
+        return np.ascontiguousarray(x[:, a:a + self.beams], dtype=np.float32)
 
 
 def path_bearing_ok(plan_ahead: np.ndarray | None, k: int = 5, limit: float = np.pi / 3) -> bool:
@@ -95,6 +99,8 @@ def path_bearing_ok(plan_ahead: np.ndarray | None, k: int = 5, limit: float = np
     if plan_ahead is None or len(plan_ahead) == 0:
         return True
     pts = np.asarray(plan_ahead)[:k]
+    # the arithmetic mean of the bearings, as written in the reference; it wraps for a path straight behind
+    # (bearings near +-pi average to about 0), a case the robot meets only when it faces away from its plan
     return bool(abs(float(np.mean(np.arctan2(pts[:, 1], pts[:, 0])))) < limit)
 
 
@@ -155,13 +161,15 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
 
     `augment` (a ScanAugment on full-width features), if given, makes each training batch; accuracy is then
     measured on its `eval_view` (the centre crop the deployed policy sees)."""
+    if not 0.0 <= val_frac < 1.0:
+        raise ValueError(f"val_frac must be in [0, 1), got {val_frac}")
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     idx = rng.permutation(len(x))
-    n_val = max(1, int(round(len(x) * val_frac))) if len(x) >= 8 else 0
+    n_val = max(1, int(len(x) * val_frac)) if len(x) >= 8 and val_frac > 0 else 0
     val, tr = idx[:n_val], idx[n_val:]
     x = np.asarray(x, dtype=np.float32)
-    xt = torch.as_tensor(x)
+    xt = torch.as_tensor(x) if augment is None else None
     yt = torch.as_tensor(y, dtype=torch.long)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     for epoch in range(epochs):

@@ -254,6 +254,9 @@ def navfn_plan(costs: np.ndarray, origin: tuple[float, float], res: float, start
     if 0 < smx < nx - 1 and 0 < smy < ny - 1:
         cost[source] = COST_NEUTRAL  # the robot cell, cleared to FREE_SPACE, translates to COST_NEUTRAL
     cycles = max(nx * ny // 20, nx + ny)
+    if work is not None and min(work[0].size, work[1].size, work[2].size - 1) < nx * ny:
+        raise ValueError(f"navfn_plan: work arrays for {work[0].size} cells, the costmap has {nx * ny}; "
+                         "make them with work_arrays(nx * ny)")
     pot, pending, touched = work if work is not None else work_arrays(nx * ny)
     nt = 0
     try:
@@ -293,7 +296,7 @@ class NavfnPlanner:
         self._work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def plan(self, costmap, start: tuple[float, float], goal: tuple[float, float]) -> np.ndarray | None:
-        if self._version != costmap.version or self._costs is None:
+        if self._version != costmap.version or self._costs is None or self._costs.size != costmap.costs.size:
             self._costs = _navfn_costs(costmap.costs, self.allow_unknown)
             self._version = costmap.version
         if self._work is None or self._work[0].size != costmap.costs.size:
