@@ -96,10 +96,9 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> 
     """APPLI on `segments`; saves <label>.pt (with confidence) and <label>_noconf.pt (epsilon_u = 0)."""
     slug = label.replace("+", "")
     with_c, without_c = out / f"appli_{slug}.pt", out / f"appli_{slug}_noconf.pt"
-    settings = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "cma"}
     if with_c.exists() and without_c.exists():
         meta = ParameterLibraryPolicy.load(with_c).meta
-        if json.loads(json.dumps(meta.get("config"))) == json.loads(json.dumps(settings)):
+        if json.loads(json.dumps(meta.get("config"))) == json.loads(json.dumps(cfg.settings())):
             print(f"APPLI ({label}): reusing {with_c}")
             return with_c, without_c, meta
         print(f"APPLI ({label}): {with_c} was learned with other APPLI settings; learning again")

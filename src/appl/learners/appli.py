@@ -49,6 +49,10 @@ class APPLIConfig:
     h: tuple[float, float] = (1.0, 1.0)
     use_confidence: bool = True
 
+    def settings(self) -> dict:
+        """Everything but the CMA-ES budget: what a saved library records, to tell whether it can be reused."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k != "cma"}
+
 
 def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, space: ParamSpace = APPL_SPACE,
                 log=print) -> tuple[ParameterLibraryPolicy, dict]:
@@ -77,8 +81,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
                              val_frac=cfg.val_frac, augment=aug)
-    settings = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "cma"}
-    info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0, "config": settings}
+    info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0, "config": cfg.settings()}
     eps = cfg.epsilon_u if cfg.use_confidence else 0.0
     policy = ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info,
                                     path_check=cfg.path_check and cfg.use_confidence)
