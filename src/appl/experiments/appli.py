@@ -104,7 +104,7 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> 
         print(f"APPLI ({label}): {with_c} was learned with other APPLI settings; learning again")
     data_dir = out / "interactions" / slug
     if data_dir.exists():
-        shutil.rmtree(data_dir)  # a fresh learning run: its own data (the libraries above were missing)
+        shutil.rmtree(data_dir)  # a fresh learning run keeps only its own data
     data = InteractionDataset(data_dir, laser={"beams": int(segments[0].scan.shape[1])}, create=True)
     for seg in segments:
         data.append(seg)

@@ -18,7 +18,7 @@ import numpy as np
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
-from appl.learners.context import ConvScanNet, ScanAugment, appli_features, train_classifier
+from appl.learners.context import APPLI_BEAMS, ConvScanNet, ScanAugment, appli_features, train_classifier
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.library import ParameterLibraryPolicy
 
@@ -66,16 +66,16 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         library[k], losses[k] = theta, loss
         log(f"APPLI: intervention {k} (type {seg.meta.get('type', '?')}, {len(seg)} steps): BC loss {loss:.4f}")
     narrow = min(s.scan.shape[1] for s in interventions)
-    if narrow < 640:
-        raise ValueError(f"APPLI's classifier reads the central 640 beams of the scan; an intervention has only "
-                         f"{narrow} beams (record with the 720-beam, 270-degree laser)")
+    if narrow < APPLI_BEAMS:
+        raise ValueError(f"APPLI's classifier reads the central {APPLI_BEAMS} beams of the scan; an intervention "
+                         f"has only {narrow} beams (record with the 720-beam, 270-degree laser)")
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
-    net = ConvScanNet(640, len(interventions))
+    net = ConvScanNet(APPLI_BEAMS, len(interventions))
     if cfg.augment:
-        # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy 640-beam crop
+        # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
         x = np.vstack([appli_features(s.scan, beams=s.scan.shape[1]) for s in interventions])
         per_degree = x.shape[1] / 270.0
-        aug = ScanAugment(640, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
+        aug = ScanAugment(APPLI_BEAMS, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
     else:
         x, aug = np.vstack([appli_features(s.scan) for s in interventions]), None
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,

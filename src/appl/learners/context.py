@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
+APPLI_BEAMS = 640  # the central beams APPLI's classifier reads (the authors' crop of the 720-beam scan)
+
 
 # ---------------------------------------------------------------------------------------------- features
 def appld_features(scan: np.ndarray) -> np.ndarray:
@@ -34,7 +36,7 @@ def appld_features(scan: np.ndarray) -> np.ndarray:
     return np.clip(s[..., 1:-1], 0.1, 30.0).astype(np.float32)
 
 
-def appli_features(scan: np.ndarray, beams: int = 640, clip: float = 5.0) -> np.ndarray:
+def appli_features(scan: np.ndarray, beams: int = APPLI_BEAMS, clip: float = 5.0) -> np.ndarray:
     """APPLI classifier input: inf runs interpolated (runs at the ends -> 0.05), clipped to 5 m, /5, centre crop."""
     s = np.array(scan, dtype=np.float64, ndmin=2)
     out = np.empty_like(s)
@@ -54,7 +56,7 @@ def appli_features(scan: np.ndarray, beams: int = 640, clip: float = 5.0) -> np.
     return feats.astype(np.float32) if np.ndim(scan) > 1 else feats[0].astype(np.float32)
 
 
-def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = 640, max_shift: int = 0,
+def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = APPLI_BEAMS, max_shift: int = 0,
                  mirror: bool = False, noise: float = 0.0) -> np.ndarray:
     """A training batch from full-width APPLI features (`appli_features(scan, beams=scan width)`): the centre
     crop of `beams` shifted by a random U{-max_shift..max_shift} beams per sample (max_shift is reduced to what
@@ -80,7 +82,7 @@ def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = 
 class ScanAugment:
     """`scan_augment` as a training-batch maker for `train_classifier`; `eval_view` is the plain centre crop."""
 
-    beams: int = 640
+    beams: int = APPLI_BEAMS
     max_shift: int = 0
     mirror: bool = False
     noise: float = 0.0

@@ -532,17 +532,12 @@ def create_trajectories(costs, pdist, gdist, ox, oy, res, fp, near, near_k, x, y
             mx, my = _map_cell(xr, yr, ox, oy, res, nx, ny)
             if mx >= 0:
                 ahead = float(gdist[mx, my])
-                if ahead < heading_dist:
-                    if th_s < 0 and flags[2] == 0:
-                        best_cost = c
-                        best_vx = 0.0
-                        best_vth = lim
-                        heading_dist = ahead
-                    elif th_s > 0 and flags[3] == 0:
-                        best_cost = c
-                        best_vx = 0.0
-                        best_vth = lim
-                        heading_dist = ahead
+                # a rotation away from a side flagged as stuck is not taken
+                if ahead < heading_dist and ((th_s < 0 and flags[2] == 0) or (th_s > 0 and flags[3] == 0)):
+                    best_cost = c
+                    best_vx = 0.0
+                    best_vth = lim
+                    heading_dist = ahead
         th_s += dvth
     if best_cost >= 0:
         if not best_vx > 0:

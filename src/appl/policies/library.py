@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from appl.learners.context import (
+    APPLI_BEAMS,
     ConvScanNet,
     ModeFilter,
     appld_features,
@@ -78,7 +79,7 @@ class ParameterLibraryPolicy:
         path.parent.mkdir(parents=True, exist_ok=True)
         arch = "mlp" if self.variant == "appld" else "conv"
         first = next(iter(self.net.parameters()))
-        n_in = first.shape[1] if arch == "mlp" else 640
+        n_in = first.shape[1] if arch == "mlp" else APPLI_BEAMS
         k = list(self.net.parameters())[-1].shape[0]
         blob = {"format": FORMAT, "version": VERSION, "kind": "library", "variant": self.variant,
                 "space": space_to_dict(self.space), "library": {str(c): th.tolist() for c, th in self.library.items()},
