@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from appl.episode.runner import EpisodeConfig, run_episode
 from appl.humans.record import record_drive
@@ -40,6 +41,7 @@ def test_library_policy_file_round_trip(learned, tmp_path):
     _, seg, policy, _ = learned
     path = policy.save(tmp_path / "appld.pt")
     back = ParameterLibraryPolicy.load(path, APPL_SPACE)
+    assert torch.load(path, weights_only=False)["classifier"]["arch"] == "mlp-std"  # the default: standardised
     assert back.library.keys() == policy.library.keys()
     assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, len(seg), 25))
     with pytest.raises(ParamError, match="made for parameter space"):
@@ -91,3 +93,17 @@ def test_ruptures_segmenter_option(learned):
     assert info["contexts"][0][0] == 0 and info["contexts"][-1][1] == len(seg)
     with pytest.raises(ValueError, match="unknown segmenter"):
         learn_appld(seg, APPLDConfig(segmenter="bocpd"), log=lambda *_: None)
+
+
+def test_classifier_is_seeded_and_raw_input_option_round_trips(learned, tmp_path):
+    _, seg, _, _ = learned
+    cfg = APPLDConfig(cma=CMAConfig(popsize=4, maxiter=1, workers=1), classifier_epochs=2, standardize=False)
+    nets = []
+    for other in (1, 2):  # whatever ran before in the process, the same config gives the same classifier
+        torch.manual_seed(other)
+        policy, _ = learn_appld(sub_segment(seg, 0, 200), cfg, log=lambda *_: None)
+        nets.append(policy.net)
+    assert all(torch.equal(a, b) for a, b in zip(nets[0].state_dict().values(), nets[1].state_dict().values()))
+    back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPL_SPACE)
+    assert torch.load(tmp_path / "raw.pt", weights_only=False)["classifier"]["arch"] == "mlp"
+    assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, 200, 25))

@@ -8,7 +8,9 @@ from appl.learners.context import (
     ConvScanNet,
     ModeFilter,
     ScanAugment,
+    Standardize,
     appld_features,
+    appld_mlp,
     appli_features,
     confident_context,
     edl_loss,
@@ -112,3 +114,15 @@ def test_narrow_scans_and_bad_splits_are_refused():
     net = nn.Sequential(nn.Linear(2, 2))
     with pytest.raises(ValueError, match="val_frac"):
         train_classifier(net, np.zeros((10, 2), np.float32), np.zeros(10, int), False, epochs=1, val_frac=1.0)
+
+
+def test_standardize_fits_each_beam_and_leaves_constant_beams_alone():
+    rng = np.random.default_rng(0)
+    x = np.column_stack([rng.uniform(0.1, 30.0, 200), np.full(200, 30.0), rng.normal(2.0, 0.5, 200)])
+    out = Standardize(3).fit(x)(torch.as_tensor(x, dtype=torch.float32)).numpy()
+    assert np.allclose(out[:, [0, 2]].mean(axis=0), 0.0, atol=1e-4)
+    assert np.allclose(out[:, [0, 2]].std(axis=0), 1.0, atol=1e-3)
+    assert np.allclose(out[:, 1], 0.0)  # a beam that never changes: centred, not divided by ~0
+    net = appld_mlp(3, 2, standardize=True)
+    assert isinstance(net[0], Standardize) and set(net.state_dict()) >= {"0.mean", "0.scale"}
+    assert not isinstance(appld_mlp(3, 2)[0], Standardize)

@@ -45,8 +45,9 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     demo, outcome = record_drive(world, SimulatedTeleoperator(world, traits, seed).command, seed, cfg)
     if outcome != "success":
         raise RuntimeError(f"the simulated demonstrator did not finish the course ({outcome}); check the course")
-    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=cma_iters, workers=workers or 0)
-    appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100)
+    cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed) if quick else \
+        CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
+    appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100, seed=seed)
     # learned artefacts are reused when the experiment is run again (delete them to learn anew)
     policy_path, nc_path = out / "appld.pt", out / "no_context.json"
     if policy_path.exists():

@@ -159,8 +159,10 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     unseen_kinds = ["gap", "open", "corridor"] if quick else COURSES["appli-unseen"]
     train = make_course(train_kinds, seed=seed)
     cfg = EpisodeConfig(time_limit=200.0)
-    cma = CMAConfig(popsize=4, maxiter=2, workers=1) if quick else CMAConfig(maxiter=cma_iters, workers=workers or 0)
-    acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 500, lr=1e-3 if quick else 3e-4)
+    cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed) if quick else \
+        CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
+    acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 500, lr=1e-3 if quick else 3e-4,
+                       seed=seed)
     rules = InterventionRules(max_interventions=3 if quick else 10)
 
     # 1-2. interaction and learning

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
@@ -37,6 +38,12 @@ class APPLDConfig:
     classifier_epochs: int = 100
     window: int = 3  # mode filter p (the paper leaves it open; ours)
     h: tuple[float, float] = (1.0, 1.0)
+    # Deviation (named): the authors feed the raw 0.1-30 m ranges to the MLP. With inputs that large, the 10 ReLU
+    # units can all die early in training and the classifier predicts the majority context everywhere: 2 of 48
+    # trainings on 8 demonstrations of course:open+corridor (30 epochs), and CI's first failure. Standardising
+    # each beam with the demonstration's mean and std avoids it (0 of 60 there); False = the authors' raw input.
+    standardize: bool = True
+    seed: int = 0  # the classifier's initial weights and batch order
 
 
 def segmentation_signal(seg: Segment, downsample: int) -> np.ndarray:
@@ -82,8 +89,11 @@ def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace
     for k, (a, b) in enumerate(bounds):
         labels[a:b] = k
     x = appld_features(demo.scan)
-    net = appld_mlp(x.shape[1], len(bounds))
-    stats = train_classifier(net, x, labels, evidential=False, epochs=cfg.classifier_epochs)
+    torch.manual_seed(cfg.seed)  # the initial weights do not depend on what ran before in this process
+    net = appld_mlp(x.shape[1], len(bounds), standardize=cfg.standardize)
+    if cfg.standardize:
+        net[0].fit(x)
+    stats = train_classifier(net, x, labels, evidential=False, epochs=cfg.classifier_epochs, seed=cfg.seed)
     t_all = time.perf_counter() - t0
     info = {"contexts": bounds, "bc_loss": losses, "classifier": stats, "seconds": {
         "segmentation": t_seg, "cloning": t_bc, "classifier": t_all - t_seg - t_bc, "total": t_all}}

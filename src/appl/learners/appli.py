@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
@@ -33,7 +34,7 @@ class APPLIConfig:
     augment: the authors' mirror / +-0.05 m noise / +-10 degree crop-shift augmentations. path_check: context 0
     also when the global path turns pi/3 or more away within its first metre (their validity test).
     window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). use_confidence: False = the seed's
-    ablation without the confidence measure."""
+    ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations."""
 
     cma: CMAConfig = field(default_factory=CMAConfig)
     epsilon_u: float = 0.8
@@ -48,6 +49,7 @@ class APPLIConfig:
     window: int = 3
     h: tuple[float, float] = (1.0, 1.0)
     use_confidence: bool = True
+    seed: int = 0
 
     def settings(self) -> dict:
         """Everything but the CMA-ES budget: what a saved library records, to tell whether it can be reused."""
@@ -70,6 +72,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         raise ValueError(f"APPLI's classifier reads the central {APPLI_BEAMS} beams of the scan; an intervention "
                          f"has only {narrow} beams (record with the 720-beam, 270-degree laser)")
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
+    torch.manual_seed(cfg.seed)  # the initial weights do not depend on what ran before in this process
     net = ConvScanNet(APPLI_BEAMS, len(interventions))
     if cfg.augment:
         # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
@@ -80,7 +83,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         x, aug = np.vstack([appli_features(s.scan) for s in interventions]), None
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
-                             val_frac=cfg.val_frac, augment=aug)
+                             val_frac=cfg.val_frac, augment=aug, seed=cfg.seed)
     info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0, "config": cfg.settings()}
     eps = cfg.epsilon_u if cfg.use_confidence else 0.0
     policy = ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info,

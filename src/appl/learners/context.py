@@ -107,8 +107,30 @@ def path_bearing_ok(plan_ahead: np.ndarray | None, k: int = 5, limit: float = np
 
 
 # ---------------------------------------------------------------------------------------------- networks
-def appld_mlp(n_in: int, k: int, hidden: int = 10) -> nn.Module:
-    return nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, k))
+class Standardize(nn.Module):
+    """A fixed per-beam (x - mean) / scale, fitted on the training scans and saved with the network."""
+
+    def __init__(self, n_in: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(n_in))
+        self.register_buffer("scale", torch.ones(n_in))
+
+    def fit(self, x: np.ndarray) -> Standardize:
+        x = np.asarray(x, dtype=np.float32)
+        # a beam that never changes in the data (e.g. always no return) keeps scale 1 instead of dividing by 0
+        std = x.std(axis=0)
+        self.mean.copy_(torch.as_tensor(x.mean(axis=0)))
+        self.scale.copy_(torch.as_tensor(np.where(std > 1e-3, std, 1.0)))
+        return self
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.scale
+
+
+def appld_mlp(n_in: int, k: int, hidden: int = 10, standardize: bool = False) -> nn.Sequential:
+    """The authors' MLP (Linear(n_in, 10), ReLU, Linear(10, k)); `standardize` puts a `Standardize` in front."""
+    layers = [nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, k)]
+    return nn.Sequential(*([Standardize(n_in)] if standardize else []), *layers)
 
 
 class ConvScanNet(nn.Module):

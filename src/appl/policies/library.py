@@ -4,7 +4,8 @@ per context. APPLD: an MLP classifier + the mode filter (Eq. 4). APPLI: an EDL c
 
 File format (torch.save dict, atomic): format "appl-policy", version 1, kind "library", variant "appld" or
 "appli", the Theta declaration, the library (context -> theta, context 0 = default for APPLI), the classifier
-(architecture name, input size, number of contexts, state_dict), epsilon_u, the mode-filter window p, and
+(architecture name: "mlp", "mlp-std" = the MLP behind a fitted per-beam standardisation, or "conv";
+input size, number of contexts, state_dict), epsilon_u, the mode-filter window p, and
 path_check (APPLI's path-bearing validity test; absent in older files = off).
 """
 
@@ -19,6 +20,7 @@ from appl.learners.context import (
     APPLI_BEAMS,
     ConvScanNet,
     ModeFilter,
+    Standardize,
     appld_features,
     appld_mlp,
     appli_features,
@@ -77,9 +79,9 @@ class ParameterLibraryPolicy:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        arch = "mlp" if self.variant == "appld" else "conv"
+        arch = "conv" if self.variant == "appli" else "mlp-std" if isinstance(self.net[0], Standardize) else "mlp"
         first = next(iter(self.net.parameters()))
-        n_in = first.shape[1] if arch == "mlp" else APPLI_BEAMS
+        n_in = APPLI_BEAMS if arch == "conv" else first.shape[1]
         k = list(self.net.parameters())[-1].shape[0]
         blob = {"format": FORMAT, "version": VERSION, "kind": "library", "variant": self.variant,
                 "space": space_to_dict(self.space), "library": {str(c): th.tolist() for c, th in self.library.items()},
@@ -105,7 +107,10 @@ class ParameterLibraryPolicy:
             raise ParamError(f"{str(path)!r} was made for parameter space {list(file_space.names)}, "
                              f"not {list(space.names)}")
         c = blob["classifier"]
-        net = appld_mlp(c["n_in"], c["k"]) if c["arch"] == "mlp" else ConvScanNet(c["n_in"], c["k"])
+        if c["arch"] in ("mlp", "mlp-std"):
+            net = appld_mlp(c["n_in"], c["k"], standardize=c["arch"] == "mlp-std")
+        else:
+            net = ConvScanNet(c["n_in"], c["k"])
         net.load_state_dict(c["state_dict"])
         lib = {int(k): np.array(v) for k, v in blob["library"].items()}
         return cls(blob["variant"], lib, net, file_space, blob["window"], blob["epsilon_u"], blob.get("meta"),
