@@ -15,6 +15,12 @@ def test_quick_experiment_writes_its_reports(name, tmp_path):
     if name == "appld":
         res = json.loads((tmp_path / "appld_experiment.json").read_text())
         assert {"default", "no-context", "appld", "demonstrator"} <= set(res["table"])
+        # the region breakdown re-runs the harness's trial 0: its parts add up to that trial's time
+        for name in ("default", "no-context", "appld"):
+            part = res["seconds_per_region"][name]
+            assert len(part["seconds"]) == 2
+            if part["outcome"] == "success":
+                assert abs(sum(part["seconds"]) - res["table"][name]["times"][0]) < 0.15
 
 
 def test_quick_applr_experiment_trains_and_evaluates(tmp_path):

@@ -34,7 +34,7 @@ from appl.world.barn import (
     path_length,
     world_from_grid,
 )
-from appl.world.courses import COURSES, KINDS, region_at
+from appl.world.courses import COURSES, KINDS, region_at, time_in_regions
 from appl.world.generator import generate_grid
 from appl.world.mapfile import save_ros_map
 from appl.world.registry import list_world_sources
@@ -482,3 +482,18 @@ def test_registry_specs_and_errors(tmp_path: Path) -> None:
         resolve_worlds(str(tmp_path / "none.yaml"))
     text = list_world_sources()
     assert all(p in text for p in ("barn:", "gen:", "course:", "appld", ".json", "image:"))
+
+
+def test_time_in_regions_splits_a_drive_along_the_course():
+    w = make_course(["open", "corridor", "open"], seed=0)
+    path = w.reference_path
+    # walk the reference path at 1 m/s, densely sampled
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.linspace(0.0, s[-1], 2000)
+    x, y = np.interp(t, s, path[:, 0]), np.interp(t, s, path[:, 1])
+    parts = time_in_regions(w, t, x, y)
+    assert len(parts) == 3 and all(p > 1.0 for p in parts)
+    assert abs(sum(parts) - t[-1]) < 1e-9
+    with pytest.raises(WorldError, match="not a course"):
+        time_in_regions(generate_world(0), t, x, y)

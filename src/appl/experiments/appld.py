@@ -3,7 +3,8 @@
 A simulated demonstrator drives the course once (the demonstration); APPLD learns a parameter library from it
 (CHAMP contexts, BC per context, classifier); a "no context" baseline clones one parameter set on the whole
 demonstration. Then, under the physical-course protocol (five trials): the default planner, the no-context set,
-APPLD, and the demonstrator itself (five more drives), traversal time mean and std with Welch t-tests.
+APPLD, and the demonstrator itself (five more drives), traversal time mean and std with Welch t-tests, and
+where each method spends its time (seconds per course region in trial 0).
 
 --quick: a two-region course, tiny CMA-ES budgets, two trials (exercises the pipeline for CI).
 """
@@ -18,11 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from appl.episode.runner import EpisodeConfig
-from appl.eval.policyspec import PolicySpec, fixed_spec
-from appl.eval.protocols import get_protocol
+from appl.datasets.interaction import Segment
+from appl.episode.runner import EpisodeConfig, run_episode
+from appl.eval.policyspec import PolicySpec, build_policy, fixed_spec
+from appl.eval.protocols import Protocol, episode_config, get_protocol
 from appl.eval.report import load_run, write_report
-from appl.eval.runner import evaluate
+from appl.eval.runner import evaluate, trial_seed
 from appl.eval.stats import clean, policy_times, welch
 from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
@@ -31,7 +33,8 @@ from appl.learners.bc import CMAConfig, clone_parameters
 from appl.meta import write_json_atomic
 from appl.nav.params import APPL_SPACE
 from appl.policies.library import ParameterLibraryPolicy
-from appl.world.courses import load_course, make_course
+from appl.world.courses import load_course, make_course, time_in_regions
+from appl.world.world import World
 
 
 def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
@@ -72,12 +75,14 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     run = evaluate(specs, protocol, worlds_spec=course_spec, trials=n_trials, workers=workers, out_dir=out / "eval")
     report = write_report(run, baseline="default", gallery=0 if quick else 2)
     # the demonstrator itself, same course, fresh drives
-    demo_times = []
+    demo_times, first_demo = [], None
     for k in range(n_trials):
         seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
                                cfg)
         demo_times.append(seg.meta["time"] if oc == "success" else protocol.time_limit)
+        first_demo = first_demo or seg
     times = {"demonstrator": demo_times, **policy_times(load_run(run)[1])}
+    regions = region_breakdown(world, specs, protocol, first_demo)
     table = {}
     for name, t in times.items():
         table[name] = {"mean": statistics.mean(t), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
@@ -86,13 +91,30 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     tests = {other: dict(zip(("t", "p"), welch(times["appld"], times[other])))
              for other in ("default", "no-context", "demonstrator")}
     result = {"contexts": info["contexts"], "learning_seconds": info["seconds"], "bc_loss_no_context": loss_all,
-              "table": table, "appld_vs": tests, "trials": n_trials, "cma_iters": cma_iters, "seed": seed,
-              "report": str(report)}
+              "table": table, "appld_vs": tests, "seconds_per_region": regions, "trials": n_trials,
+              "cma_iters": cma_iters, "seed": seed, "report": str(report)}
     write_json_atomic(out / "appld_experiment.json", clean(result))
     print(f"APPLD: {len(info['contexts'])} contexts, learning took {info['seconds']['total']:.0f} s")
     for name, e in table.items():
         p = tests.get(name, {}).get("p")
         vs = "" if p is None else f"   APPLD vs {name}: p = {p:.3g}"
         print(f"  {name:14s} traversal time {e['mean']:6.1f} +- {e['std']:4.1f} s{vs}")
+    kinds = [r["kind"] for r in world.meta["regions"]]
+    print("  seconds per region in trial 0 (" + " | ".join(kinds) + "):")
+    for name, secs in regions.items():
+        print(f"  {name:14s} " + " | ".join(f"{s:5.1f}" for s in secs["seconds"]) + f"   ({secs['outcome']})")
     print(f"report: {report}")
     return report
+
+
+def region_breakdown(world: World, specs: list[PolicySpec], protocol: Protocol, demo: Segment) -> dict[str, dict]:
+    """Where each method spends its time: seconds per course region in trial 0 (the harness's own seed, re-run
+    with its log) and in the demonstrator's first drive."""
+    seed = trial_seed(protocol.seed, world.name, 0)
+    out = {"demonstrator": {"seconds": time_in_regions(world, demo.t, demo.pose[:, 0], demo.pose[:, 1]),
+                            "outcome": "success"}}
+    for spec in specs:
+        res = run_episode(world, build_policy(spec), seed, episode_config(protocol))
+        lg = res.log
+        out[spec.name] = {"seconds": time_in_regions(world, lg["t"], lg["x"], lg["y"]), "outcome": res.outcome}
+    return out

@@ -294,3 +294,22 @@ def region_at(world: World, x: float, y: float) -> str | None:
         if bool(_inside(region["polygon"], x, y)):
             return str(region["kind"])
     return None
+
+
+def time_in_regions(world: World, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> list[float]:
+    """Seconds spent in each region of a course, in course order, from a logged drive (t, x, y).
+
+    Each log interval is credited to the region holding its start point; intervals outside every region (the
+    start and goal insets) go to the nearest region in course order (the first before it has been left, else
+    the last one visited), so the parts add up to the drive's duration."""
+    regions = world.meta.get("regions", [])
+    if not regions:
+        raise WorldError(f"{world.name} is not a course of named regions")
+    t, x, y = (np.asarray(a, dtype=np.float64) for a in (t, x, y))
+    label = np.full(len(t), -1)
+    for i in reversed(range(len(regions))):  # the first region in course order wins on a shared boundary
+        label[np.asarray(_inside(regions[i]["polygon"], x, y), dtype=bool)] = i
+    # carry the last region forward over the points outside every region (before the first: region 0)
+    seen = np.maximum.accumulate(np.where(label >= 0, np.arange(len(t)), -1))
+    label = np.where(seen >= 0, label[np.maximum(seen, 0)], 0)
+    return np.bincount(label[:-1], weights=np.diff(t), minlength=len(regions)).tolist()
