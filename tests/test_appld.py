@@ -101,7 +101,9 @@ def test_classifier_is_seeded_and_raw_input_option_round_trips(learned, tmp_path
     nets = []
     for other in (1, 2):  # whatever ran before in the process, the same config gives the same classifier
         torch.manual_seed(other)
+        state = torch.get_rng_state()
         policy, _ = learn_appld(sub_segment(seg, 0, 200), cfg, log=lambda *_: None)
+        assert torch.equal(torch.get_rng_state(), state)  # and the caller's torch RNG is left as it was
         nets.append(policy.net)
     assert all(torch.equal(a, b) for a, b in zip(nets[0].state_dict().values(), nets[1].state_dict().values()))
     back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPL_SPACE)

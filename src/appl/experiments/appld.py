@@ -75,12 +75,13 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     run = evaluate(specs, protocol, worlds_spec=course_spec, trials=n_trials, workers=workers, out_dir=out / "eval")
     report = write_report(run, baseline="default", gallery=0 if quick else 2)
     # the demonstrator itself, same course, fresh drives
-    demo_times, first_demo = [], None
+    demo_times, first_demo = [], None  # the first drive and its outcome, for the region breakdown
     for k in range(n_trials):
         seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
                                cfg)
         demo_times.append(seg.meta["time"] if oc == "success" else protocol.time_limit)
-        first_demo = first_demo or seg
+        if first_demo is None:
+            first_demo = (seg, oc)
     times = {"demonstrator": demo_times, **policy_times(load_run(run)[1])}
     regions = region_breakdown(world, specs, protocol, first_demo)
     table = {}
@@ -107,12 +108,14 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     return report
 
 
-def region_breakdown(world: World, specs: list[PolicySpec], protocol: Protocol, demo: Segment) -> dict[str, dict]:
+def region_breakdown(world: World, specs: list[PolicySpec], protocol: Protocol,
+                     demo: tuple[Segment, str]) -> dict[str, dict]:
     """Where each method spends its time: seconds per course region in trial 0 (the harness's own seed, re-run
-    with its log) and in the demonstrator's first drive."""
+    with its log) and in the demonstrator's first drive (`demo`: its segment and outcome)."""
     seed = trial_seed(protocol.seed, world.name, 0)
-    out = {"demonstrator": {"seconds": time_in_regions(world, demo.t, demo.pose[:, 0], demo.pose[:, 1]),
-                            "outcome": "success"}}
+    seg, outcome = demo
+    out = {"demonstrator": {"seconds": time_in_regions(world, seg.t, seg.pose[:, 0], seg.pose[:, 1]),
+                            "outcome": outcome}}
     for spec in specs:
         res = run_episode(world, build_policy(spec), seed, episode_config(protocol))
         lg = res.log

@@ -89,8 +89,9 @@ def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace
     for k, (a, b) in enumerate(bounds):
         labels[a:b] = k
     x = appld_features(demo.scan)
-    torch.manual_seed(cfg.seed)  # the initial weights do not depend on what ran before in this process
-    net = appld_mlp(x.shape[1], len(bounds), standardize=cfg.standardize)
+    with torch.random.fork_rng(devices=[]):  # seeded initial weights, the caller's torch RNG left untouched
+        torch.manual_seed(cfg.seed)
+        net = appld_mlp(x.shape[1], len(bounds), standardize=cfg.standardize)
     if cfg.standardize:
         net[0].fit(x)
     stats = train_classifier(net, x, labels, evidential=False, epochs=cfg.classifier_epochs, seed=cfg.seed)

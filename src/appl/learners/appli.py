@@ -72,8 +72,9 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         raise ValueError(f"APPLI's classifier reads the central {APPLI_BEAMS} beams of the scan; an intervention "
                          f"has only {narrow} beams (record with the 720-beam, 270-degree laser)")
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
-    torch.manual_seed(cfg.seed)  # the initial weights do not depend on what ran before in this process
-    net = ConvScanNet(APPLI_BEAMS, len(interventions))
+    with torch.random.fork_rng(devices=[]):  # seeded initial weights, the caller's torch RNG left untouched
+        torch.manual_seed(cfg.seed)
+        net = ConvScanNet(APPLI_BEAMS, len(interventions))
     if cfg.augment:
         # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
         x = np.vstack([appli_features(s.scan, beams=s.scan.shape[1]) for s in interventions])

@@ -184,10 +184,10 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
     """Train on (x, y); returns {"train_acc", "val_acc"} on a (1 - val_frac) / val_frac split.
 
     `augment` (a ScanAugment on full-width features), if given, makes each training batch; accuracy is then
-    measured on its `eval_view` (the centre crop the deployed policy sees)."""
+    measured on its `eval_view` (the centre crop the deployed policy sees). `seed` draws the split, the batch
+    order and the augmentations; the initial weights are the caller's (build `net` under a seed)."""
     if not 0.0 <= val_frac < 1.0:
         raise ValueError(f"val_frac must be in [0, 1), got {val_frac}")
-    torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     idx = rng.permutation(len(x))
     n_val = max(1, int(len(x) * val_frac)) if len(x) >= 8 and val_frac > 0 else 0
