@@ -50,7 +50,7 @@ from appl.learners.bc import CMAConfig
 from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
 from appl.policies.library import ParameterLibraryPolicy
-from appl.world.courses import COURSES, make_course, region_at
+from appl.world.courses import COURSES, make_course, region_track
 from appl.world.world import World, WorldError
 
 # the seed's column order of the BARN table; DWA is the default planner
@@ -62,12 +62,8 @@ def segment_by_region(demo: Segment, world: World, min_steps: int = 20) -> list[
 
     Steps outside every region keep the previous region's label; stays shorter than `min_steps` are merged
     into the segment before them (a person would not mark a context for a fraction of a second)."""
-    labels: list[str] = []
-    last = None
-    for x, y, _ in demo.pose:
-        r = region_at(world, float(x), float(y))
-        last = r if r is not None else last
-        labels.append(last or "start")
+    kinds = [str(r["kind"]) for r in world.meta.get("regions", [])]
+    labels = [kinds[i] if i >= 0 else "start" for i in region_track(world, demo.pose[:, 0], demo.pose[:, 1])]
     bounds: list[list] = []
     for i, lab in enumerate(labels):
         if not bounds or bounds[-1][2] != lab:

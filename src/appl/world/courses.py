@@ -296,20 +296,26 @@ def region_at(world: World, x: float, y: float) -> str | None:
     return None
 
 
+def region_track(world: World, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The course-region index (in course order) at each point of a drive: the region containing it (the first
+    one on a shared boundary), else the last region entered before it, else -1 (not yet in any region)."""
+    regions = world.meta.get("regions", [])
+    if not regions:
+        raise WorldError(f"{world.name} is not a course of named regions")
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    label = np.full(len(x), -1)
+    for i in reversed(range(len(regions))):  # the first region in course order wins on a shared boundary
+        label[np.asarray(_inside(regions[i]["polygon"], x, y), dtype=bool)] = i
+    seen = np.maximum.accumulate(np.where(label >= 0, np.arange(len(x)), -1))
+    return np.where(seen >= 0, label[np.maximum(seen, 0)], -1)
+
+
 def time_in_regions(world: World, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> list[float]:
     """Seconds spent in each region of a course, in course order, from a logged drive (t, x, y).
 
     Each log interval is credited to the region holding its start point; intervals outside every region (the
-    start and goal insets) go to the nearest region in course order (the first before it has been left, else
-    the last one visited), so the parts add up to the drive's duration."""
-    regions = world.meta.get("regions", [])
-    if not regions:
-        raise WorldError(f"{world.name} is not a course of named regions")
-    t, x, y = (np.asarray(a, dtype=np.float64) for a in (t, x, y))
-    label = np.full(len(t), -1)
-    for i in reversed(range(len(regions))):  # the first region in course order wins on a shared boundary
-        label[np.asarray(_inside(regions[i]["polygon"], x, y), dtype=bool)] = i
-    # carry the last region forward over the points outside every region (before the first: region 0)
-    seen = np.maximum.accumulate(np.where(label >= 0, np.arange(len(t)), -1))
-    label = np.where(seen >= 0, label[np.maximum(seen, 0)], 0)
-    return np.bincount(label[:-1], weights=np.diff(t), minlength=len(regions)).tolist()
+    start and goal insets) go to the last region entered (the first region before any is entered), so the
+    parts add up to the drive's duration."""
+    label = np.maximum(region_track(world, x, y), 0)
+    return np.bincount(label[:-1], weights=np.diff(np.asarray(t, dtype=np.float64)),
+                       minlength=len(world.meta["regions"])).tolist()
