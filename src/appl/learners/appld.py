@@ -16,12 +16,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
 from appl.learners.champ import ChampParams, champ, segment_ruptures
-from appl.learners.context import appld_features, appld_mlp, train_classifier
+from appl.learners.context import appld_features, appld_mlp, seeded, train_classifier
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.library import ParameterLibraryPolicy
 
@@ -89,9 +88,7 @@ def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace
     for k, (a, b) in enumerate(bounds):
         labels[a:b] = k
     x = appld_features(demo.scan)
-    with torch.random.fork_rng(devices=[]):  # seeded initial weights, the caller's torch RNG left untouched
-        torch.manual_seed(cfg.seed)
-        net = appld_mlp(x.shape[1], len(bounds), standardize=cfg.standardize)
+    net = seeded(cfg.seed, lambda: appld_mlp(x.shape[1], len(bounds), standardize=cfg.standardize))
     if cfg.standardize:
         net[0].fit(x)
     stats = train_classifier(net, x, labels, evidential=False, epochs=cfg.classifier_epochs, seed=cfg.seed)

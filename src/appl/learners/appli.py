@@ -15,11 +15,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
 from appl.datasets.interaction import Segment
 from appl.learners.bc import CMAConfig, clone_parameters
-from appl.learners.context import APPLI_BEAMS, ConvScanNet, ScanAugment, appli_features, train_classifier
+from appl.learners.context import APPLI_BEAMS, ConvScanNet, ScanAugment, appli_features, seeded, train_classifier
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.library import ParameterLibraryPolicy
 
@@ -72,9 +71,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         raise ValueError(f"APPLI's classifier reads the central {APPLI_BEAMS} beams of the scan; an intervention "
                          f"has only {narrow} beams (record with the 720-beam, 270-degree laser)")
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
-    with torch.random.fork_rng(devices=[]):  # seeded initial weights, the caller's torch RNG left untouched
-        torch.manual_seed(cfg.seed)
-        net = ConvScanNet(APPLI_BEAMS, len(interventions))
+    net = seeded(cfg.seed, lambda: ConvScanNet(APPLI_BEAMS, len(interventions)))
     if cfg.augment:
         # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
         x = np.vstack([appli_features(s.scan, beams=s.scan.shape[1]) for s in interventions])

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,6 +145,13 @@ class ConvScanNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(torch.relu(self.conv(x[:, None, :])).flatten(1))
+
+
+def seeded(seed: int, make: Callable[[], nn.Module]) -> nn.Module:
+    """`make()` with torch seeded by `seed`: reproducible initial weights, the caller's torch RNG left untouched."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return make()
 
 
 # ---------------------------------------------------------------------------------------------- EDL
