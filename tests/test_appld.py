@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 import torch
 
+from appl.datasets.interaction import sub_segment
 from appl.episode.runner import EpisodeConfig, run_episode
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
-from appl.learners.appld import APPLDConfig, learn_appld, sub_segment
+from appl.learners.appld import APPLDConfig, learn_appld
 from appl.learners.bc import CMAConfig
 from appl.learners.champ import ChampParams
 from appl.nav.params import APPL_SPACE, ROS_JACKAL_SPACE, ParamError

@@ -10,10 +10,11 @@ navigation stack again offline (seed Eq. 2: G_theta(x_i) on the recorded x_i):
   vel (n, 2) odometry v, w; action (n, 2) the driver's cmd_vel a_i; goal (n, 2);
   plan_xy (m, 2) + plan_offsets (n + 1,): the global plan in force at each step (navfn on the laser-built map);
   feedback (n,) int8 in {-1, 0, +1} (evaluative feedback; 0 = none).
-Segment kinds: "demonstration" (APPLD), "intervention" (APPLI; meta: type "A" or "B", the reset state), and
-"feedback" (APPLE). Appending writes a new segment file, then replaces the index atomically: a crash leaves the
-earlier data and a valid index. Loading checks the index, every file's hash, shapes and consistency, and says
-what is wrong with which file.
+Segment kinds: "demonstration" (APPLD), "intervention" (APPLI; meta: type "A" or "B", the reset state),
+"feedback" (APPLE), and "observation" (the robot driving itself under its policy while the person watched and
+saw no reason to intervene; action = the planner's own cmd_vel). Appending writes a new segment file, then
+replaces the index atomically: a crash leaves the earlier data and a valid index. Loading checks the index,
+every file's hash, shapes and consistency, and says what is wrong with which file.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from appl.meta import write_bytes_atomic
 
 FORMAT = "appl-interaction"
 VERSION = 1
-KINDS = ("demonstration", "intervention", "feedback")
+KINDS = ("demonstration", "intervention", "feedback", "observation")
 ARRAYS = ("t", "scan", "pose", "vel", "action", "goal", "plan_xy", "plan_offsets", "feedback")
 
 
@@ -87,6 +88,15 @@ class Segment:
             raise DatasetError(f"{where}: feedback must be -1, 0 or +1")
         if self.kind == "intervention" and self.meta.get("type") not in ("A", "B"):
             raise DatasetError(f"{where}: an intervention needs meta type 'A' or 'B'")
+
+
+def sub_segment(seg: Segment, a: int, b: int) -> Segment:
+    """Steps a..b-1 of a segment, plans re-indexed."""
+    a, b = max(0, a), min(len(seg), b)
+    off = seg.plan_offsets
+    return Segment(seg.kind, seg.t[a:b], seg.scan[a:b], seg.pose[a:b], seg.vel[a:b], seg.action[a:b],
+                   seg.goal[a:b], seg.plan_xy[off[a]:off[b]], off[a:b + 1] - off[a], seg.feedback[a:b],
+                   dict(seg.meta))
 
 
 class SegmentRecorder:

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from appl.datasets.interaction import InteractionDataset, Segment
+from appl.datasets.interaction import InteractionDataset, Segment, sub_segment
 from appl.episode.runner import EpisodeConfig
 from appl.eval.policyspec import PolicySpec, fixed_spec
 from appl.eval.protocols import get_protocol
@@ -44,7 +44,6 @@ from appl.eval.stats import clean, policy_times, welch
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
-from appl.learners.appld import sub_segment
 from appl.learners.appli import APPLIConfig, learn_appli
 from appl.learners.bc import CMAConfig
 from appl.meta import write_json_atomic
@@ -88,7 +87,8 @@ def _library_spec(name: str, path: Path) -> PolicySpec:
     return PolicySpec(name, "library", {"path": str(path.resolve())}, "appl.eval.policyspec")
 
 
-def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> tuple[Path, Path, dict]:
+def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
+           observations: list[Segment] | None = None) -> tuple[Path, Path, dict]:
     """APPLI on `segments`; saves <label>.pt (with confidence) and <label>_noconf.pt (epsilon_u = 0)."""
     slug = label.replace("+", "")
     with_c, without_c = out / f"appli_{slug}.pt", out / f"appli_{slug}_noconf.pt"
@@ -102,9 +102,9 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path) -> 
     if data_dir.exists():
         shutil.rmtree(data_dir)  # a fresh learning run keeps only its own data
     data = InteractionDataset(data_dir, laser={"beams": int(segments[0].scan.shape[1])}, create=True)
-    for seg in segments:
+    for seg in segments + list(observations or []):
         data.append(seg)
-    policy, info = learn_appli(segments, cfg)
+    policy, info = learn_appli(segments, cfg, observations=observations)
     info = {**info, "data": str(data_dir),
             "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
                           "reset_state": s.meta.get("reset_state")} for s in segments]}
@@ -166,13 +166,14 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     record: dict[str, dict] = {}
     for label, type_b in (("A", False), ("A+B", True)):
         person = SimulatedIntervener(train, rules=dataclasses.replace(rules, type_b=type_b), seed=seed)
-        segs, _ = person.watch(FixedPolicy(), seed=seed, config=cfg)
+        observed: list[Segment] = []
+        segs, _ = person.watch(FixedPolicy(), seed=seed, config=cfg, observed=observed)
         if not segs:
             print(f"APPLI ({label}): the person never intervened; skipped")
             continue
         print(f"APPLI ({label}): {len(segs)} interventions ({', '.join(s.meta['type'] for s in segs)})")
         t0 = time.perf_counter()
-        c, nc, info = _learn(label, segs, acfg, out)
+        c, nc, info = _learn(label, segs, acfg, out, observed)
         libs[label] = (c, nc)
         record[label] = {"interventions": [s.meta["type"] for s in segs], "learning_seconds":
                          time.perf_counter() - t0, "bc_loss": info.get("bc_loss")}

@@ -11,6 +11,10 @@ Triggers (all configurable):
   angular command within 2 s).
 On a trigger the robot is put back where it was `lookback` seconds earlier (standing still), the person drives
 `segment_seconds`, then control returns to the policy.
+
+`watch(..., observed=[])` also records the stretches the person watched without intervening, as "observation"
+segments (the policy's own driving), minus the `quiet_margin()` seconds before each trigger, when the problem
+was already building up.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from appl.datasets.interaction import Segment, SegmentRecorder
+from appl.datasets.interaction import Segment, SegmentRecorder, sub_segment
 from appl.episode.runner import EpisodeConfig, Simulation
 from appl.humans.record import record_tick
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
@@ -41,6 +45,10 @@ class InterventionRules:
     type_b: bool = True  # False: only imperative (Type A) interventions
     max_interventions: int = 10
 
+    def quiet_margin(self) -> float:
+        """Seconds before a trigger that may already belong to the problem (the longest trigger window)."""
+        return max(self.stuck_seconds, self.slow_seconds, self.lookback, 2.0)
+
 
 class SimulatedIntervener:
     def __init__(self, world: World, traits: HumanTraits | None = None, rules: InterventionRules | None = None,
@@ -54,9 +62,10 @@ class SimulatedIntervener:
         i = int(np.argmin(np.hypot(tp.path[:, 0] - x, tp.path[:, 1] - y)))
         return float(tp._s[i])
 
-    def watch(self, policy: ParameterPolicy, seed: int = 0, config: EpisodeConfig | None = None
-              ) -> tuple[list[Segment], object]:
-        """Run `policy` with this person watching. Returns the recorded interventions and the episode result."""
+    def watch(self, policy: ParameterPolicy, seed: int = 0, config: EpisodeConfig | None = None,
+              observed: list[Segment] | None = None) -> tuple[list[Segment], object]:
+        """Run `policy` with this person watching. Returns the recorded interventions and the episode result;
+        a list passed as `observed` receives the watched stretches without intervention ("observation")."""
         r = self.rules
         cfg = config or EpisodeConfig()
         sim = Simulation(self.world, seed, cfg, policy.space)
@@ -67,11 +76,17 @@ class SimulatedIntervener:
         slow_since: float | None = None
         segments: list[Segment] = []
         next_policy = 0.0
+        meta = {"world": self.world.name, "nav_bounds": list(self.world.bounds), "seed": seed,
+                "policy": getattr(policy, "name", type(policy).__name__)}
+        watch_rec = SegmentRecorder("observation", meta) if observed is not None else None
         while not sim.done and len(segments) < r.max_interventions:
             if sim.t + 1e-9 >= next_policy:
                 sim.set_params(policy(sim.observe()))
                 next_policy += cfg.policy_period
-            sim.tick()
+            if watch_rec is not None:
+                record_tick(sim, watch_rec, self.world.goal)
+            else:
+                sim.tick()
             if sim.done:
                 break
             s = sim.robot.state
@@ -103,10 +118,15 @@ class SimulatedIntervener:
                 continue
             back = [h for h in history if h[0] <= t - r.lookback]
             reset = back[-1] if back else history[0]
+            if watch_rec is not None:
+                _keep_quiet(watch_rec, t - r.quiet_margin(), observed)
+                watch_rec = SegmentRecorder("observation", meta)
             segments.append(self._take_over(sim, kind, reset, seed + len(segments)))
             history.clear()
             cmds.clear()
             slow_since = None
+        if watch_rec is not None:
+            _keep_quiet(watch_rec, sim.t if sim.outcome == "success" else sim.t - r.quiet_margin(), observed)
         return segments, sim.result()
 
     def _take_over(self, sim: Simulation, kind: str, reset: tuple, seed: int) -> Segment:
@@ -126,6 +146,16 @@ class SimulatedIntervener:
         while not sim.done and sim.t < t_end:
             record_tick(sim, rec, self.world.goal, tp.command)
         return rec.segment()
+
+
+def _keep_quiet(rec: SegmentRecorder, t_until: float, out: list[Segment]) -> None:
+    """Append the recorder's steps before `t_until` (if any) to `out` as one observation segment."""
+    if not len(rec):
+        return
+    seg = rec.segment()
+    n = int(np.searchsorted(seg.t, t_until, side="left"))
+    if n > 0:
+        out.append(seg if n == len(seg) else sub_segment(seg, 0, n))
 
 
 def collect_interventions(world: World, policy: ParameterPolicy, intervener: SimulatedIntervener, seed: int = 0,

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from appl.datasets.interaction import Segment
+from appl.datasets.interaction import Segment, sub_segment
 from appl.learners.bc import CMAConfig, clone_parameters
 from appl.learners.champ import ChampParams, champ, segment_ruptures
 from appl.learners.context import appld_features, appld_mlp, seeded, train_classifier
@@ -53,14 +53,6 @@ def segmentation_signal(seg: Segment, downsample: int) -> np.ndarray:
         raise ValueError(f"the demonstration is too short to segment ({len(feats)} steps)")
     f = feats[: n * downsample].reshape(n, downsample, -1).mean(axis=1)
     return (f - f.mean(axis=0)) / (f.std(axis=0) + 1e-9)
-
-
-def sub_segment(seg: Segment, a: int, b: int) -> Segment:
-    """Steps a..b-1 of a segment, plans re-indexed."""
-    off = seg.plan_offsets
-    return Segment(seg.kind, seg.t[a:b], seg.scan[a:b], seg.pose[a:b], seg.vel[a:b], seg.action[a:b],
-                   seg.goal[a:b], seg.plan_xy[off[a]:off[b]], off[a:b + 1] - off[a], seg.feedback[a:b],
-                   dict(seg.meta))
 
 
 def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace = APPL_SPACE, log=print

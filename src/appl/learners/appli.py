@@ -33,7 +33,16 @@ class APPLIConfig:
     augment: the authors' mirror / +-0.05 m noise / +-10 degree crop-shift augmentations. path_check: context 0
     also when the global path turns pi/3 or more away within its first metre (their validity test).
     window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). use_confidence: False = the seed's
-    ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations."""
+    ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations.
+
+    Deviation (named): observations. The authors train the EDL classifier on the intervention segments only, so
+    nothing teaches it where to be unsure, and a conv net is confident on scans unlike any it saw (ours picked
+    the fast open-region set, 0.02 m inflation, in cluttered BARN worlds where the default succeeds and that set
+    gets stuck). With `observations` True, the stretches the person watched without intervening (the robot
+    driving itself with the default parameters, minus the seconds before each trigger) are added as samples of
+    no context: the KL term of the EDL loss drives their evidence to zero, so states like them fall back to the
+    default context 0, which is what the seed's Eq. 5 means by it. `observation_share` caps their number at
+    that multiple of the intervention steps (evenly thinned). False = the authors' training data."""
 
     cma: CMAConfig = field(default_factory=CMAConfig)
     epsilon_u: float = 0.8
@@ -49,17 +58,36 @@ class APPLIConfig:
     h: tuple[float, float] = (1.0, 1.0)
     use_confidence: bool = True
     seed: int = 0
+    observations: bool = True
+    observation_share: float = 1.0
 
     def settings(self) -> dict:
         """Everything but the CMA-ES budget: what a saved library records, to tell whether it can be reused."""
         return {k: v for k, v in dataclasses.asdict(self).items() if k != "cma"}
 
 
+def thin_observations(observations: list[Segment], n_max: int) -> list[np.ndarray]:
+    """At most n_max scans, evenly spaced over all observation steps (scan rows per segment)."""
+    total = sum(len(s) for s in observations)
+    if total == 0 or n_max <= 0:
+        return []
+    keep = set(np.linspace(0, total - 1, min(total, n_max)).round().astype(int).tolist())
+    out, start = [], 0
+    for s in observations:
+        rows = [i - start for i in range(start, start + len(s)) if i in keep]
+        out.append(s.scan[rows])
+        start += len(s)
+    return out
+
+
 def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, space: ParamSpace = APPL_SPACE,
-                log=print) -> tuple[ParameterLibraryPolicy, dict]:
+                log=print, observations: list[Segment] | None = None) -> tuple[ParameterLibraryPolicy, dict]:
+    """Alg. 3. `observations`: watched stretches without intervention, used when cfg.observations is set."""
     cfg = cfg or APPLIConfig()
     if not interventions:
         raise ValueError("APPLI needs at least one intervention segment")
+    if cfg.observation_share < 0:
+        raise ValueError(f"observation_share must be >= 0 (got {cfg.observation_share})")
     t0 = time.perf_counter()
     library, losses = {}, {}
     for k, seg in enumerate(interventions, start=1):
@@ -70,15 +98,25 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     if narrow < APPLI_BEAMS:
         raise ValueError(f"APPLI's classifier reads the central {APPLI_BEAMS} beams of the scan; an intervention "
                          f"has only {narrow} beams (record with the 720-beam, 270-degree laser)")
+    scans = [s.scan for s in interventions]
     y = np.concatenate([np.full(len(s), k) for k, s in enumerate(interventions)])
+    if cfg.observations and observations:
+        widths = {s.scan.shape[1] for s in interventions + list(observations)}
+        if len(widths) > 1:
+            raise ValueError(f"interventions and observations have different scan widths {sorted(widths)}; "
+                             "record them with the same laser")
+        none = thin_observations(list(observations), int(cfg.observation_share * len(y)))
+        scans += none
+        y = np.concatenate([y, np.full(sum(len(s) for s in none), -1)])
+        log(f"APPLI: {len(y) - sum(len(s) for s in interventions)} observed scans as no-context samples")
     net = seeded(cfg.seed, lambda: ConvScanNet(APPLI_BEAMS, len(interventions)))
     if cfg.augment:
         # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
-        x = np.vstack([appli_features(s.scan, beams=s.scan.shape[1]) for s in interventions])
+        x = np.vstack([appli_features(sc, beams=sc.shape[1]) for sc in scans])
         per_degree = x.shape[1] / 270.0
         aug = ScanAugment(APPLI_BEAMS, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
     else:
-        x, aug = np.vstack([appli_features(s.scan) for s in interventions]), None
+        x, aug = np.vstack([appli_features(sc) for sc in scans]), None
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
                              val_frac=cfg.val_frac, augment=aug, seed=cfg.seed)

@@ -175,9 +175,12 @@ def kl_dirichlet_uniform(alpha: torch.Tensor) -> torch.Tensor:
 
 def edl_loss(logits: torch.Tensor, y: torch.Tensor, epoch: int, annealing_epochs: int = 10) -> torch.Tensor:
     """Sensoy's Eq. 4 (Bayes risk of the cross-entropy) + annealed KL on the misleading evidence:
-    lambda = min(1, epoch / annealing_epochs), or 1 throughout when annealing_epochs <= 0 (APPLI as deployed)."""
+    lambda = min(1, epoch / annealing_epochs), or 1 throughout when annealing_epochs <= 0 (APPLI as deployed).
+
+    A label y < 0 means "none of the K contexts" (APPLI's default context 0): its one-hot row is all zeros, so the
+    data term vanishes and the KL term pulls all of its evidence to zero, i.e. the classifier learns to be unsure."""
     k = logits.shape[1]
-    onehot = nn.functional.one_hot(y, k).float()
+    onehot = nn.functional.one_hot(y.clamp(min=0), k).float() * (y >= 0).float()[:, None]
     alpha = nn.functional.softplus(logits) + 1.0
     s = alpha.sum(dim=1, keepdim=True)
     data = (onehot * (torch.digamma(s) - torch.digamma(alpha))).sum(dim=1)
@@ -191,11 +194,17 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
                      weight_decay: float = 0.0, val_frac: float = 0.25, augment: ScanAugment | None = None) -> dict:
     """Train on (x, y); returns {"train_acc", "val_acc"} on a (1 - val_frac) / val_frac split.
 
+    Evidential only: y < 0 marks a sample of no context (see `edl_loss`); accuracies count the labelled samples,
+    and "none_confidence" is the mean confidence on the unlabelled ones (0 = the classifier is unsure there).
+
     `augment` (a ScanAugment on full-width features), if given, makes each training batch; accuracy is then
     measured on its `eval_view` (the centre crop the deployed policy sees). `seed` draws the split, the batch
     order and the augmentations; the initial weights are the caller's (build `net` under a seed)."""
     if not 0.0 <= val_frac < 1.0:
         raise ValueError(f"val_frac must be in [0, 1), got {val_frac}")
+    y = np.asarray(y)
+    if not evidential and (y < 0).any():
+        raise ValueError("labels < 0 (no context) need the evidential classifier")
     rng = np.random.default_rng(seed)
     idx = rng.permutation(len(x))
     n_val = max(1, int(len(x) * val_frac)) if len(x) >= 8 and val_frac > 0 else 0
@@ -219,9 +228,14 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
     net.eval()
     with torch.no_grad():
         xe = torch.as_tensor(augment.eval_view(x)) if augment is not None else xt
-        pred = net(xe).argmax(dim=1).numpy()
-    return {"train_acc": float((pred[tr] == y[tr]).mean()),
-            "val_acc": float((pred[val] == y[val]).mean()) if n_val else float("nan")}
+        logits = net(xe)
+    pred = logits.argmax(dim=1).numpy()
+    tr_l, val_l = tr[y[tr] >= 0], val[y[val] >= 0]
+    stats = {"train_acc": float((pred[tr_l] == y[tr_l]).mean()) if len(tr_l) else float("nan"),
+             "val_acc": float((pred[val_l] == y[val_l]).mean()) if len(val_l) else float("nan")}
+    if (y < 0).any():
+        stats["none_confidence"] = float(edl_outputs(logits)["confidence"][torch.as_tensor(y < 0)].mean())
+    return stats
 
 
 # ---------------------------------------------------------------------------------------------- deployment rules
