@@ -1,6 +1,7 @@
 """Context prediction: the EDL loss and uncertainty on a toy problem, the confidence rule, the mode filter."""
 
 import numpy as np
+import pytest
 import torch
 from torch import nn
 
@@ -47,6 +48,29 @@ def test_edl_is_confident_on_training_contexts_and_unsure_away_from_them():
         ctx = confident_context(net(torch.tensor([[-2.0, 0.0], [0.0, 3.0], [2.0, 0.0]])), epsilon_u=0.8)
     assert conf_train.min() > 0.8 and conf_away.max() < 0.8
     assert list(ctx) == [1, 0, 2]  # unsure -> the default context 0
+
+
+def test_no_context_samples_teach_the_edl_classifier_where_to_be_unsure():
+    """A label of -1 (APPLI's observed stretches: the default context) has no data term in the EDL loss, only the
+    KL term, which pulls its evidence to zero: where such samples lie the classifier is unsure."""
+    logits = torch.randn(6, 3)
+    y = torch.tensor([-1, -1, 0, 1, 2, -1])
+    alpha = nn.functional.softplus(logits[y < 0]) + 1.0
+    assert torch.allclose(edl_loss(logits[y < 0], y[y < 0], epoch=0, annealing_epochs=0),
+                          kl_dirichlet_uniform(alpha).mean(), atol=1e-5)
+    rng = np.random.default_rng(0)
+    x = np.vstack([rng.normal((-2, 0), 0.3, (200, 2)), rng.normal((2, 0), 0.3, (200, 2)),
+                   rng.normal((0, 3), 0.5, (200, 2))]).astype(np.float32)
+    labels = np.array([0] * 200 + [1] * 200 + [-1] * 200)
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(2, 16), nn.ReLU(), nn.Linear(16, 2))
+    stats = train_classifier(net, x, labels, evidential=True, epochs=60, lr=1e-2, batch=32, annealing_epochs=0)
+    assert stats["val_acc"] > 0.97 and stats["none_confidence"] < 0.2
+    with torch.no_grad():
+        ctx = confident_context(net(torch.tensor([[-2.0, 0.0], [0.0, 3.0], [2.0, 0.0]])), epsilon_u=0.8)
+    assert list(ctx) == [1, 0, 2]
+    with pytest.raises(ValueError, match="evidential"):
+        train_classifier(nn.Linear(2, 2), x, labels, evidential=False, epochs=1)
 
 
 def test_mode_filter():

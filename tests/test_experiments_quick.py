@@ -21,6 +21,16 @@ def test_quick_experiment_writes_its_reports(name, tmp_path):
             assert len(part["seconds"]) == 2
             if part["outcome"] == "success":
                 assert abs(sum(part["seconds"]) - res["table"][name]["times"][0]) < 0.15
+    else:
+        from appl.datasets.interaction import InteractionDataset
+        from appl.policies.library import ParameterLibraryPolicy
+
+        # the watched stretches without intervention are kept with the interventions and used by the classifier
+        data = InteractionDataset(tmp_path / "interactions" / "AB")
+        kinds = [data.segment(i).kind for i in range(len(data))]
+        assert "intervention" in kinds and "observation" in kinds
+        meta = ParameterLibraryPolicy.load(tmp_path / "appli_AB.pt").meta
+        assert 0.0 <= meta["classifier"]["none_confidence"] <= 1.0 and meta["config"]["observations"] is True
 
 
 def test_quick_applr_experiment_trains_and_evaluates(tmp_path):

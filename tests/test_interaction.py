@@ -89,6 +89,38 @@ def test_simulated_intervener_takes_over_when_the_robot_is_too_slow():
         s.validate()
 
 
+def test_watched_stretches_are_recorded_as_observations_without_changing_the_run(tmp_path):
+    from appl.humans.intervener import InterventionRules, SimulatedIntervener
+    from appl.policies.base import FixedPolicy
+
+    w = make_course(["open", "corridor"], seed=0)
+    rules = InterventionRules(slow_ratio=0.5, slow_seconds=2.0, segment_seconds=3.0, max_interventions=2)
+    cfg = EpisodeConfig(time_limit=40)
+    plain, res_plain = SimulatedIntervener(w, rules=rules, seed=0).watch(FixedPolicy(), seed=0, config=cfg)
+    observed = []
+    segs, res = SimulatedIntervener(w, rules=rules, seed=0).watch(FixedPolicy(), seed=0, config=cfg,
+                                                                  observed=observed)
+    assert len(segs) == len(plain) >= 1 and res.time == res_plain.time
+    for a, b in zip(segs, plain):
+        np.testing.assert_array_equal(a.action, b.action)
+    # one intervention (about 10 s in); the robot then reaches the goal: watched before and after it
+    assert len(observed) == 2 and all(o.kind == "observation" for o in observed)
+    assert observed[-1].t[-1] > segs[-1].meta["t"] + rules.segment_seconds
+    # nothing from the quiet margin before a trigger (the problem was building up there) is kept as "fine"
+    triggers = [s.meta["t"] for s in segs]
+    for o in observed:
+        o.validate()
+        for t in triggers:
+            assert not (t - rules.quiet_margin() <= o.t).any() or (o.t > t).all()
+    # the robot drove itself in the observations: the actions are the planner's commands, within its limits
+    assert np.abs(observed[0].action[:, 0]).max() <= 0.5 + 1e-9
+    data = InteractionDataset(tmp_path / "d", create=True)
+    for seg in segs + observed:
+        data.append(seg)
+    again = InteractionDataset(tmp_path / "d")
+    assert [again.segment(i).kind for i in range(len(again))] == [s.kind for s in segs + observed]
+
+
 def test_type_a_intervention_when_stuck():
     from appl.humans.intervener import InterventionRules, SimulatedIntervener
     from appl.policies.base import FixedPolicy

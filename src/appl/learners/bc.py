@@ -14,13 +14,6 @@ and population 12 (Part B 2.5); candidates of a generation are evaluated in para
 (backend "local", `workers` processes) or Ray tasks (backend "ray", on `ray_address` or a local Ray), the segment
 put once in Ray's object store. The authors ran up to 800 generations (Part B 2.5); our experiments default to
 15 (`appl experiment ... --cma-iters`) so that a demonstration's learning fits in 15 minutes on two cores.
-
-`prior` (default 0 = the seed's objective) is a named deviation: CMA-ES minimises
-loss(theta) + prior * mean_j ((theta_j - default_j) / range_j)^2, a ridge toward the default parameters. A
-segment often does not determine every parameter (in open space inflation_radius barely changes the commands),
-and plain BC then leaves such a parameter wherever the search drifted, e.g. a 0.02 m inflation learned in an open
-region and later applied in clutter, where navfn plans through gaps the robot cannot pass. A small prior only
-decides the directions the data leave flat; the returned loss is the plain BC loss of the chosen theta.
 """
 
 from __future__ import annotations
@@ -114,20 +107,12 @@ def _ray_evaluator(seg: Segment, space: ParamSpace, h: tuple[float, float], nav:
 
 def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfig | None = None,
                      h: tuple[float, float] = (1.0, 1.0), nav: NavConfig | None = None,
-                     x0: np.ndarray | None = None, log=None, prior: float = 0.0
-                     ) -> tuple[np.ndarray, float, list[float]]:
-    """CMA-ES over Theta (normalised to [0, 10]^d). Returns (theta*, its BC loss, best objective per generation);
-    the objective is the BC loss plus the `prior` ridge toward the default (module docstring)."""
+                     x0: np.ndarray | None = None, log=None) -> tuple[np.ndarray, float, list[float]]:
+    """CMA-ES over Theta (normalised to [0, 10]^d). Returns (theta*, its loss, best loss per generation)."""
     import cma
 
     cfg = cfg or CMAConfig()
-    if prior < 0:
-        raise ValueError(f"the BC prior weight must be >= 0 (got {prior}); 0 is the seed's plain objective")
     lo, hi = space.low, space.high
-    default = space.default if prior else None
-
-    def penalty(theta: np.ndarray) -> float:
-        return float(prior * np.mean(((theta - default) / (hi - lo)) ** 2)) if prior else 0.0
 
     def to_theta(z: np.ndarray) -> np.ndarray:
         return space.validate(lo + np.clip(z, 0, 10) / 10.0 * (hi - lo), "clip")
@@ -146,7 +131,7 @@ def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfi
         import multiprocessing as mp
 
         pool = mp.get_context("spawn").Pool(workers)
-    best_theta, best_obj, best_loss, history = space.validate(to_theta(z0), "clip"), math.inf, math.inf, []
+    best_theta, best_loss, history = space.validate(to_theta(z0), "clip"), math.inf, []
     try:
         while not es.stop():
             zs = es.ask()
@@ -156,14 +141,13 @@ def clone_parameters(seg: Segment, space: ParamSpace = APPL_SPACE, cfg: CMAConfi
             else:
                 tasks = [(seg, th, space, h, nav) for th in thetas]
                 losses = pool.map(_loss_task, tasks, chunksize=1) if pool else [_loss_task(t) for t in tasks]
-            objs = [loss + penalty(th) for loss, th in zip(losses, thetas)]
-            es.tell(zs, objs)
-            i = int(np.argmin(objs))
-            if objs[i] < best_obj:
-                best_obj, best_loss, best_theta = float(objs[i]), float(losses[i]), thetas[i]
-            history.append(best_obj)
+            es.tell(zs, losses)
+            i = int(np.argmin(losses))
+            if losses[i] < best_loss:
+                best_loss, best_theta = float(losses[i]), thetas[i]
+            history.append(best_loss)
             if log:
-                log(f"generation {len(history)}: best loss {best_loss:.5f} (objective {best_obj:.5f})")
+                log(f"generation {len(history)}: best loss {best_loss:.5f}")
     finally:
         if pool:
             pool.close()
