@@ -176,7 +176,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         c, nc, info = _learn(label, segs, acfg, out, observed)
         libs[label] = (c, nc)
         record[label] = {"interventions": [s.meta["type"] for s in segs], "learning_seconds":
-                         time.perf_counter() - t0, "bc_loss": info.get("bc_loss")}
+                         info.get("seconds", time.perf_counter() - t0), "bc_loss": info.get("bc_loss")}
     demo, outcome = record_drive(train, SimulatedTeleoperator(train, seed=seed).command, seed, cfg)
     if outcome != "success":
         raise RuntimeError(f"the simulated demonstrator did not finish the training course ({outcome})")
@@ -187,7 +187,8 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     c, nc, info = _learn("A+B+D", regions, acfg, out)
     libs["A+B+D"] = (c, nc)
     record["A+B+D"] = {"regions": [s.meta["region"] for s in regions], "demo_time": demo.meta["time"],
-                       "learning_seconds": time.perf_counter() - t0, "bc_loss": info.get("bc_loss")}
+                       "learning_seconds": info.get("seconds", time.perf_counter() - t0),  # also when reused
+                       "bc_loss": info.get("bc_loss")}
 
     # 3. the physical-course table
     course_policies = [fixed_spec("default")]
