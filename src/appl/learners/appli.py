@@ -66,18 +66,12 @@ class APPLIConfig:
         return {k: v for k, v in dataclasses.asdict(self).items() if k != "cma"}
 
 
-def thin_observations(observations: list[Segment], n_max: int) -> list[np.ndarray]:
-    """At most n_max scans, evenly spaced over all observation steps (scan rows per segment)."""
-    total = sum(len(s) for s in observations)
-    if total == 0 or n_max <= 0:
-        return []
-    keep = set(np.linspace(0, total - 1, min(total, n_max)).round().astype(int).tolist())
-    out, start = [], 0
-    for s in observations:
-        rows = [i - start for i in range(start, start + len(s)) if i in keep]
-        out.append(s.scan[rows])
-        start += len(s)
-    return out
+def thin_observations(observations: list[Segment], n_max: int) -> np.ndarray:
+    """At most n_max scans (rows), evenly spaced over all observation steps."""
+    if not observations or n_max <= 0:
+        return np.zeros((0, 0), dtype=np.float32)
+    scans = np.vstack([s.scan for s in observations])
+    return scans[np.linspace(0, len(scans) - 1, min(len(scans), n_max)).round().astype(int)]
 
 
 def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, space: ParamSpace = APPL_SPACE,
@@ -106,9 +100,10 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
             raise ValueError(f"interventions and observations have different scan widths {sorted(widths)}; "
                              "record them with the same laser")
         none = thin_observations(list(observations), int(cfg.observation_share * len(y)))
-        scans += none
-        y = np.concatenate([y, np.full(sum(len(s) for s in none), -1)])
-        log(f"APPLI: {len(y) - sum(len(s) for s in interventions)} observed scans as no-context samples")
+        if len(none):
+            scans.append(none)
+            y = np.concatenate([y, np.full(len(none), -1)])
+        log(f"APPLI: {len(none)} observed scans as no-context samples")
     net = seeded(cfg.seed, lambda: ConvScanNet(APPLI_BEAMS, len(interventions)))
     if cfg.augment:
         # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
