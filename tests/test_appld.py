@@ -76,6 +76,34 @@ def test_appli_learns_one_context_per_intervention_and_falls_back_to_default(lea
     assert set(policy.contexts) <= {0, 1, 2} and len(res.log["theta"]) > 0
 
 
+def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
+    from appl.learners.appli import APPLIConfig, learn_appli
+
+    _, seg, _, _ = learned
+    a = sub_segment(seg, 20, 60)
+    a.kind, a.meta["type"] = "intervention", "A"
+    cma = CMAConfig(popsize=4, maxiter=1, workers=1)
+    quiet = dict(log=lambda *_: None)
+    first, info = learn_appli([a], APPLIConfig(cma=cma, classifier_epochs=2, translation=0.0), **quiet)
+    msgs = []
+    cloned = {**info, "library": first.library}
+    again, info2 = learn_appli([a], APPLIConfig(cma=cma, classifier_epochs=3), log=msgs.append, cloned=cloned)
+    assert any("reusing" in m for m in msgs) and np.array_equal(again.library[1], first.library[1])
+    assert info2["bc_key"] == info["bc_key"] and info2["bc_loss"] == info["bc_loss"]
+    assert info2["seconds"] == pytest.approx(info["bc_seconds"] + info2["classifier_seconds"])
+    # another CMA-ES seed or other data: the sets are cloned again
+    msgs.clear()
+    _, info3 = learn_appli([a], APPLIConfig(cma=CMAConfig(popsize=4, maxiter=1, workers=1, seed=5),
+                                            classifier_epochs=2), log=msgs.append, cloned=cloned)
+    assert not any("reusing" in m for m in msgs) and info3["bc_key"] != info["bc_key"]
+    b = sub_segment(seg, 21, 60)
+    b.kind, b.meta["type"] = "intervention", "A"
+    _, info4 = learn_appli([b], APPLIConfig(cma=cma, classifier_epochs=2), log=msgs.append, cloned=cloned)
+    assert info4["bc_key"] != info["bc_key"]
+    with pytest.raises(ValueError, match="translation"):
+        learn_appli([a], APPLIConfig(cma=cma, translation=-0.1), **quiet)
+
+
 def test_manual_segmentation_of_a_full_demonstration_follows_the_course_regions(learned):
     from appl.experiments.appli import segment_by_region
 

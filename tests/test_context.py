@@ -150,3 +150,37 @@ def test_standardize_fits_each_beam_and_leaves_constant_beams_alone():
     net = appld_mlp(3, 2, standardize=True)
     assert isinstance(net[0], Standardize) and set(net.state_dict()) >= {"0.mean", "0.scale"}
     assert not isinstance(appld_mlp(3, 2)[0], Standardize)
+
+
+def test_translated_scan_matches_a_scan_taken_from_the_moved_sensor():
+    from appl.learners.context import translate_scans
+    from appl.robot.geometry import Geometry
+    from appl.robot.laser import Laser, LaserConfig
+    from appl.world.world import Pose2D, World
+
+    world = World("t", circles=[[2.0, 0.4, 0.3], [1.0, -1.5, 0.25]], segments=[[-1.0, 2.5, 6.0, 2.5],
+                  [-1.0, -2.5, 6.0, -2.5], [4.0, -2.5, 4.0, 2.5]], start=Pose2D(0, 0, 0), goal=(3, 0))
+    cfg = LaserConfig(noise_std=0.0, offset_x=0.0)
+    laser = Laser(cfg, Geometry(world), np.random.default_rng(0))
+    here = laser.scan(0.0, 0.0, 0.0)
+    assert np.allclose(translate_scans(here[None], np.zeros((1, 2)))[0], here, rtol=0, atol=1e-9)  # no shift
+    for shift in ((0.1, 0.0), (-0.07, 0.1), (0.0, -0.1)):
+        moved = translate_scans(here[None], np.array([shift]))[0]
+        truth = laser.scan(*shift, 0.0)
+        both = np.isfinite(moved) & np.isfinite(truth)
+        assert both.mean() > 0.8  # a few beams look where the old position could not see: no return there
+        err = np.abs(moved[both] - truth[both])
+        assert np.median(err) < 0.01 and np.quantile(err, 0.95) < 0.05
+        # and the augmentation is not a no-op: the moved sensor sees the front wall closer or farther
+        ahead = int(np.argmin(np.abs(cfg.angles)))
+        assert moved[ahead] == pytest.approx(truth[ahead], abs=0.02)
+    with pytest.raises(ValueError, match="2 scans but 1 shifts"):
+        translate_scans(np.ones((2, 720)), np.zeros((1, 2)))
+
+
+def test_translation_views_are_drawn_per_sample_and_evaluation_sees_the_recording():
+    views = np.stack([np.full((16, 720), v, dtype=np.float32) for v in (0.1, 0.5, 0.9)], axis=1)
+    aug = ScanAugment(640, max_shift=0, mirror=False, noise=0.0)
+    out = aug(views, np.random.default_rng(0))
+    assert out.shape == (16, 640) and len(np.unique(out[:, 0])) > 1  # different views in one batch
+    assert np.all(aug.eval_view(views) == np.float32(0.1))

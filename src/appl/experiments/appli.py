@@ -92,19 +92,22 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     """APPLI on `segments`; saves <label>.pt (with confidence) and <label>_noconf.pt (epsilon_u = 0)."""
     slug = label.replace("+", "")
     with_c, without_c = out / f"appli_{slug}.pt", out / f"appli_{slug}_noconf.pt"
+    cloned = None
     if with_c.exists() and without_c.exists():
-        meta = ParameterLibraryPolicy.load(with_c).meta
+        old = ParameterLibraryPolicy.load(with_c)
+        meta = old.meta
         if json.loads(json.dumps(meta.get("config"))) == json.loads(json.dumps(cfg.settings())):
             print(f"APPLI ({label}): reusing {with_c}")
             return with_c, without_c, meta
         print(f"APPLI ({label}): {with_c} was learned with other APPLI settings; learning again")
+        cloned = {**meta, "library": old.library}  # learn_appli reuses its sets if the segments and BC match
     data_dir = out / "interactions" / slug
     if data_dir.exists():
         shutil.rmtree(data_dir)  # a fresh learning run keeps only its own data
     data = InteractionDataset(data_dir, laser={"beams": int(segments[0].scan.shape[1])}, create=True)
     for seg in segments + list(observations or []):
         data.append(seg)
-    policy, info = learn_appli(segments, cfg, observations=observations)
+    policy, info = learn_appli(segments, cfg, observations=observations, cloned=cloned)
     info = {**info, "data": str(data_dir),
             "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
                           "reset_state": s.meta.get("reset_state")} for s in segments]}

@@ -11,14 +11,24 @@ filter (Eq. 4) smooths the choice.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from appl.datasets.interaction import Segment
+from appl.datasets.interaction import ARRAYS, Segment
 from appl.learners.bc import CMAConfig, clone_parameters
-from appl.learners.context import APPLI_BEAMS, ConvScanNet, ScanAugment, appli_features, seeded, train_classifier
+from appl.learners.context import (
+    APPLI_BEAMS,
+    ConvScanNet,
+    ScanAugment,
+    appli_features,
+    seeded,
+    train_classifier,
+    translate_scans,
+)
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.library import ParameterLibraryPolicy
 
@@ -30,7 +40,10 @@ class APPLIConfig:
     cma: CMA-ES settings of the per-intervention behaviour cloning. epsilon_u: the confidence threshold of Eq. 6.
     classifier_epochs, lr, batch, val_frac: EDL training (Adam). kl_annealing_epochs: lambda_t = min(1, t / this);
     0 = lambda 1 from the start, as the authors' code ran. weight_decay: Adam L2 (the authors: none).
-    augment: the authors' mirror / +-0.05 m noise / +-10 degree crop-shift augmentations. path_check: context 0
+    augment: the authors' mirror / +-0.05 m noise / +-10 degree crop-shift augmentations and, with
+    `translation` > 0, their translation augmentation: `translation_views` copies of every scan re-projected
+    from a sensor moved by up to +-translation metres along each axis (one view drawn per sample and batch;
+    view 0 is the recorded scan). path_check: context 0
     also when the global path turns pi/3 or more away within its first metre (their validity test).
     window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). use_confidence: False = the seed's
     ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations.
@@ -53,6 +66,8 @@ class APPLIConfig:
     kl_annealing_epochs: int = 0
     weight_decay: float = 0.0
     augment: bool = True
+    translation: float = 0.10
+    translation_views: int = 4
     path_check: bool = True
     window: int = 3
     h: tuple[float, float] = (1.0, 1.0)
@@ -74,20 +89,50 @@ def thin_observations(observations: list[Segment], n_max: int) -> np.ndarray:
     return scans[np.linspace(0, len(scans) - 1, min(len(scans), n_max)).round().astype(int)]
 
 
+def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float]) -> str:
+    """A digest of what the cloned parameter sets depend on: the segments (every array and the navigation
+    bounds of the replay), the CMA-ES budget and seed, and H. Equal keys give the same sets."""
+    digest = hashlib.sha256()
+    for seg in segments:
+        for name in ARRAYS:
+            digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
+        digest.update(json.dumps(seg.meta.get("nav_bounds")).encode())
+    budget = {k: getattr(cma, k) for k in ("popsize", "maxiter", "sigma0", "seed", "tolfun")}
+    digest.update(json.dumps({**budget, "h": [float(v) for v in h]}).encode())
+    return digest.hexdigest()
+
+
 def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, space: ParamSpace = APPL_SPACE,
-                log=print, observations: list[Segment] | None = None) -> tuple[ParameterLibraryPolicy, dict]:
-    """Alg. 3. `observations`: watched stretches without intervention, used when cfg.observations is set."""
+                log=print, observations: list[Segment] | None = None,
+                cloned: dict | None = None) -> tuple[ParameterLibraryPolicy, dict]:
+    """Alg. 3. `observations`: watched stretches without intervention, used when cfg.observations is set.
+    `cloned`: the "info" of an earlier run whose "bc_key" matches (`bc_key`), together with its "library"
+    ({context: theta}); its parameter sets are reused and only the classifier is trained again."""
     cfg = cfg or APPLIConfig()
     if not interventions:
         raise ValueError("APPLI needs at least one intervention segment")
+    if cfg.translation < 0 or cfg.translation_views < 0:
+        raise ValueError(f"translation ({cfg.translation}) and translation_views ({cfg.translation_views}) must be "
+                         ">= 0; 0 turns the translation augmentation off")
     if cfg.observation_share < 0:
         raise ValueError(f"observation_share must be >= 0 (got {cfg.observation_share})")
     t0 = time.perf_counter()
-    library, losses = {}, {}
-    for k, seg in enumerate(interventions, start=1):
-        theta, loss, _ = clone_parameters(seg, space, cfg.cma, cfg.h)
-        library[k], losses[k] = theta, loss
-        log(f"APPLI: intervention {k} (type {seg.meta.get('type', '?')}, {len(seg)} steps): BC loss {loss:.4f}")
+    key = bc_key(interventions, cfg.cma, cfg.h)
+    if cloned is not None and cloned.get("bc_key") == key:
+        library = {k: space.validate(np.asarray(cloned["library"][k]), "raise")
+                   for k in range(1, len(interventions) + 1)}
+        losses = {k: float(cloned["bc_loss"][str(k)] if str(k) in cloned["bc_loss"] else cloned["bc_loss"][k])
+                  for k in library}
+        bc_seconds = float(cloned.get("bc_seconds", 0.0))
+        log(f"APPLI: reusing the {len(library)} cloned parameter sets of an earlier run (same segments and BC)")
+    else:
+        library, losses = {}, {}
+        for k, seg in enumerate(interventions, start=1):
+            theta, loss, _ = clone_parameters(seg, space, cfg.cma, cfg.h)
+            library[k], losses[k] = theta, loss
+            log(f"APPLI: intervention {k} (type {seg.meta.get('type', '?')}, {len(seg)} steps): BC loss {loss:.4f}")
+        bc_seconds = time.perf_counter() - t0
+    t_classifier = time.perf_counter()
     narrow = min(s.scan.shape[1] for s in interventions)
     if narrow < APPLI_BEAMS:
         raise ValueError(f"APPLI's classifier reads the central {APPLI_BEAMS} beams of the scan; an intervention "
@@ -108,6 +153,13 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     if cfg.augment:
         # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
         x = np.vstack([appli_features(sc, beams=sc.shape[1]) for sc in scans])
+        if cfg.translation > 0 and cfg.translation_views > 0:
+            raw = np.vstack(scans)
+            rng = np.random.default_rng(cfg.seed + 7)
+            views = [x] + [appli_features(translate_scans(
+                raw, rng.uniform(-cfg.translation, cfg.translation, (len(raw), 2))), beams=raw.shape[1])
+                for _ in range(cfg.translation_views)]
+            x = np.stack(views, axis=1)  # (n, 1 + views, width)
         per_degree = x.shape[1] / 270.0
         aug = ScanAugment(APPLI_BEAMS, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
     else:
@@ -115,7 +167,11 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
                              val_frac=cfg.val_frac, augment=aug, seed=cfg.seed)
-    info = {"bc_loss": losses, "classifier": stats, "seconds": time.perf_counter() - t0, "config": cfg.settings()}
+    # seconds: the whole learning time, the cloning's included when its sets were reused from an earlier run
+    classifier_seconds = time.perf_counter() - t_classifier
+    info = {"bc_loss": losses, "classifier": stats, "bc_key": key, "bc_seconds": bc_seconds,
+            "classifier_seconds": classifier_seconds, "seconds": bc_seconds + classifier_seconds,
+            "config": cfg.settings()}
     eps = cfg.epsilon_u if cfg.use_confidence else 0.0
     policy = ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info,
                                     path_check=cfg.path_check and cfg.use_confidence)

@@ -10,7 +10,8 @@
   As the authors' deployed code (Part B 3.3): Adam 3e-4, 500 epochs, batch 32, an 80/20 split, lambda = 1
   throughout (their lambda = min(1, step / 1) is 1 from the second batch on), and the augmentations random
   mirror (p = 0.5), uniform noise of +-0.05 m on the scan and a random shift of the 640-beam crop by up to +-10
-  degrees. Not ported: their +-0.10 m translation augmentation (a ray re-projection of the scan).
+  degrees, and their +-0.10 m translation augmentation (`translate_scans`, a ray re-projection of the scan,
+  precomputed as a few translated views per scan).
 * The confidence rule (seed Eq. 6): context c if confidence >= epsilon_u (0.8), else the default context 0;
   as deployed by the authors, also context 0 when the global path's mean bearing over its first metre (five
   points 0.2 m apart) is pi/3 or more off the robot's heading (`path_bearing_ok`).
@@ -79,6 +80,33 @@ def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = 
     return out.astype(np.float32)
 
 
+def translate_scans(scans: np.ndarray, shifts: np.ndarray, angle_min: float = -2.35619, angle_max: float = 2.35619
+                    ) -> np.ndarray:
+    """The scans (n, beams) as seen from a sensor moved by shifts (n, 2) metres in its own frame: a ray
+    re-projection (the authors' +-0.10 m translation augmentation). Each return is moved into the new frame and
+    put in the beam of its new bearing (the nearest return wins a beam); beams no return falls into, such as
+    the ones looking into what the old position could not see, are inf (no return), which `appli_features`
+    interpolates over as it does for a real scan."""
+    scans = np.asarray(scans, dtype=np.float64)
+    shifts = np.asarray(shifts, dtype=np.float64).reshape(-1, 2)
+    n, beams = scans.shape
+    if len(shifts) != n:
+        raise ValueError(f"translate_scans: {n} scans but {len(shifts)} shifts")
+    ang = np.linspace(angle_min, angle_max, beams)
+    inc = (angle_max - angle_min) / max(beams - 1, 1)
+    ok = np.isfinite(scans)
+    r = np.where(ok, scans, 0.0)
+    px = r * np.cos(ang) - shifts[:, :1]
+    py = r * np.sin(ang) - shifts[:, 1:]
+    new_r = np.hypot(px, py)
+    j = np.rint((np.arctan2(py, px) - angle_min) / inc).astype(np.int64)
+    keep = ok & (j >= 0) & (j < beams)
+    out = np.full(n * beams, np.inf)
+    rows = np.broadcast_to(np.arange(n)[:, None], (n, beams))
+    np.minimum.at(out, (rows[keep] * beams + j[keep]), new_r[keep])
+    return out.reshape(n, beams)
+
+
 @dataclass
 class ScanAugment:
     """`scan_augment` as a training-batch maker for `train_classifier`; `eval_view` is the plain centre crop."""
@@ -89,9 +117,13 @@ class ScanAugment:
     noise: float = 0.0
 
     def __call__(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if x.ndim == 3:  # (n, views, width): precomputed translated views; each sample takes one at random
+            x = x[np.arange(len(x)), rng.integers(0, x.shape[1], len(x))]
         return scan_augment(x, rng, self.beams, self.max_shift, self.mirror, self.noise)
 
     def eval_view(self, x: np.ndarray) -> np.ndarray:
+        if x.ndim == 3:
+            x = x[:, 0]  # view 0 is the recorded scan
         a = (x.shape[1] - self.beams) // 2
         return np.ascontiguousarray(x[:, a:a + self.beams], dtype=np.float32)
 
