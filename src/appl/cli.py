@@ -173,7 +173,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         from appl.experiments.appld import run_appld_experiment
 
         run_appld_experiment(Path(args.out), quick=args.quick, workers=args.workers,
-                             trials=args.trials if args.trials != 40 else None, cma_iters=args.cma_iters)
+                             trials=args.trials if args.trials != 40 else None, cma_iters=args.cma_iters,
+                             min_seg_len=args.min_seg_len)
         return 0
     from appl.experiments.applr import run_applr_experiment
 
@@ -314,6 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="appli: trials per BARN world (default 12, as the seed)")
     x.add_argument("--cma-iters", type=int, default=15, metavar="N",
                    help="appld/appli: CMA-ES generations per context (popsize 12; the authors: up to 800)")
+    x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
+                   help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 10)")
     x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
     x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)

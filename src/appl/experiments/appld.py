@@ -38,7 +38,8 @@ from appl.world.world import World
 
 
 def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int = 15) -> Path:
+                         trials: int | None = None, cma_iters: int = 15, min_seg_len: int | None = None) -> Path:
+    """`min_seg_len`: CHAMP's shortest segment in segmentation samples (None = APPLDConfig's)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     world = make_course(["open", "corridor"], seed=seed) if quick else load_course("appld", seed=seed)
@@ -51,21 +52,27 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed) if quick else \
         CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
     appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100, seed=seed)
-    # learned artefacts are reused when the experiment is run again (delete them to learn anew)
+    if min_seg_len is not None:
+        appld_cfg.champ = dataclasses.replace(appld_cfg.champ, min_seg_len=min_seg_len)
+    # learned artefacts are reused when the experiment is run again with the same settings (delete them to
+    # learn anew); the no-context set depends only on the demonstration and the CMA-ES budget
     policy_path, nc_path = out / "appld.pt", out / "no_context.json"
-    if policy_path.exists():
-        info = ParameterLibraryPolicy.load(policy_path).meta
+    info = ParameterLibraryPolicy.load(policy_path).meta if policy_path.exists() else None
+    if info is not None and info.get("config") == appld_cfg.settings():
         print(f"APPLD: reusing {policy_path}")
     else:
+        if info is not None:
+            print(f"APPLD: {policy_path} was learned with other settings; learning again")
         policy, info = learn_appld(demo, appld_cfg)
         policy.save(policy_path)
-    if nc_path.exists():
-        nc = json.loads(nc_path.read_text())
+    nc = json.loads(nc_path.read_text()) if nc_path.exists() else None
+    budget = appld_cfg.settings()["cma"]
+    if nc is not None and nc.get("cma", budget) == budget:
         theta_all, loss_all = np.array(nc["theta"]), nc["loss"]
     else:
         t0 = time.perf_counter()
         theta_all, loss_all, _ = clone_parameters(demo, APPL_SPACE, cma)
-        write_json_atomic(nc_path, {"theta": theta_all.tolist(), "loss": loss_all,
+        write_json_atomic(nc_path, {"theta": theta_all.tolist(), "loss": loss_all, "cma": budget,
                                     "seconds": time.perf_counter() - t0})
     protocol = get_protocol("physical-course")
     n_trials = trials or (2 if quick else protocol.trials)
@@ -93,7 +100,8 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
              for other in ("default", "no-context", "demonstrator")}
     result = {"contexts": info["contexts"], "learning_seconds": info["seconds"], "bc_loss_no_context": loss_all,
               "table": table, "appld_vs": tests, "seconds_per_region": regions, "trials": n_trials,
-              "cma_iters": cma_iters, "seed": seed, "report": str(report)}
+              "cma_iters": cma_iters, "champ": dataclasses.asdict(appld_cfg.champ), "seed": seed,
+              "report": str(report)}
     write_json_atomic(out / "appld_experiment.json", clean(result))
     print(f"APPLD: {len(info['contexts'])} contexts, learning took {info['seconds']['total']:.0f} s")
     for name, e in table.items():

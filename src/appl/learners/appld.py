@@ -12,6 +12,8 @@ standardised and averaged over `downsample` steps.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 from dataclasses import dataclass, field
 
@@ -45,6 +47,13 @@ class APPLDConfig:
     # each beam with the demonstration's mean and std avoids it (0 of 60 there); False = the authors' raw input.
     standardize: bool = True
     seed: int = 0  # the classifier's initial weights and batch order
+
+    def settings(self) -> dict:
+        """Everything that shapes the learned library, in JSON types: what a saved policy records, so that an
+        experiment reuses it only when it would learn the same one."""
+        d = dataclasses.asdict(self)
+        d["cma"] = {k: d["cma"][k] for k in ("popsize", "maxiter", "sigma0", "seed", "tolfun")}
+        return json.loads(json.dumps(d))
 
 
 def segmentation_signal(seg: Segment, downsample: int) -> np.ndarray:
@@ -87,7 +96,7 @@ def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace
         net[0].fit(x)
     stats = train_classifier(net, x, labels, evidential=False, epochs=cfg.classifier_epochs, seed=cfg.seed)
     t_all = time.perf_counter() - t0
-    info = {"contexts": bounds, "bc_loss": losses, "classifier": stats, "seconds": {
+    info = {"contexts": bounds, "bc_loss": losses, "classifier": stats, "config": cfg.settings(), "seconds": {
         "segmentation": t_seg, "cloning": t_bc, "classifier": t_all - t_seg - t_bc, "total": t_all}}
     policy = ParameterLibraryPolicy("appld", library, net, space, cfg.window, meta=info)
     return policy, info
