@@ -316,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--cma-iters", type=int, default=15, metavar="N",
                    help="appld/appli: CMA-ES generations per context (popsize 12; the authors: up to 800)")
     x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
-                   help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 10)")
+                   help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
     x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
     x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)

@@ -31,10 +31,10 @@ from appl.policies.library import ParameterLibraryPolicy
 class APPLDConfig:
     downsample: int = 10  # steps (at 20 Hz) per segmentation sample
     # var_floor 0.1 on the standardised signal acts as measurement noise: without it a smooth signal is fitted
-    # best by many short near-constant segments. min_seg_len 10 samples (5 s; CHAMP's articulation setting): with
-    # 4 (2 s) CHAMP cut course:appld's gap into three 2-3.5 s contexts whose parameter sets BC fits poorly (losses
-    # 0.05-0.22 against 0.01-0.03) and the robot stalled there; with 10 it finds the course's five regions.
-    champ: ChampParams = field(default_factory=lambda: ChampParams(len_mean=20, len_sigma=15, min_seg_len=10,
+    # best by many short near-constant segments. min_seg_len 4 samples (2 s): on course:appld, 10 trials each,
+    # 4 (8 contexts, the gap in three) gave 58.0 +- 3.3 s, 6 (5) 60.9 +- 7.7 s and 10 (5, the course's regions)
+    # 71.0 +- 46.6 s with a collision (docs/appld_appli_experiments.md; `appl experiment appld --min-seg-len`)
+    champ: ChampParams = field(default_factory=lambda: ChampParams(len_mean=20, len_sigma=15, min_seg_len=4,
                                                                    var_floor=0.1))
     segmenter: str = "champ"  # "champ" (the paper's) or "ruptures" (PELT, needs the changepoint extra)
     cma: CMAConfig = field(default_factory=CMAConfig)
