@@ -91,6 +91,9 @@ def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
     assert any("reusing" in m for m in msgs) and np.array_equal(again.library[1], first.library[1])
     assert info2["bc_key"] == info["bc_key"] and info2["bc_loss"] == info["bc_loss"]
     assert info2["seconds"] == pytest.approx(info["bc_seconds"] + info2["classifier_seconds"])
+    # the crop shift is 10 degrees of the 720-beam, 270-degree scan with and without the translated views
+    assert info["classifier"]["augment"] == {"max_shift": 27, "views": 1}
+    assert info2["classifier"]["augment"] == {"max_shift": 27, "views": 5}
     # another CMA-ES seed or other data: the sets are cloned again
     msgs.clear()
     _, info3 = learn_appli([a], APPLIConfig(cma=CMAConfig(popsize=4, maxiter=1, workers=1, seed=5),

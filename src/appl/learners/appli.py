@@ -160,7 +160,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
                 raw, rng.uniform(-cfg.translation, cfg.translation, (len(raw), 2))), beams=raw.shape[1])
                 for _ in range(cfg.translation_views)]
             x = np.stack(views, axis=1)  # (n, 1 + views, width)
-        per_degree = x.shape[1] / 270.0
+        per_degree = x.shape[-1] / 270.0  # beams per degree of the full-width scan
         aug = ScanAugment(APPLI_BEAMS, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
     else:
         x, aug = np.vstack([appli_features(sc) for sc in scans]), None
@@ -169,6 +169,8 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
                              val_frac=cfg.val_frac, augment=aug, seed=cfg.seed)
     # seconds: the whole learning time, the cloning's included when its sets were reused from an earlier run
     classifier_seconds = time.perf_counter() - t_classifier
+    if aug is not None:
+        stats["augment"] = {"max_shift": aug.max_shift, "views": int(x.shape[1]) if x.ndim == 3 else 1}
     info = {"bc_loss": losses, "classifier": stats, "bc_key": key, "bc_seconds": bc_seconds,
             "classifier_seconds": classifier_seconds, "seconds": bc_seconds + classifier_seconds,
             "config": cfg.settings()}
