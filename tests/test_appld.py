@@ -94,6 +94,8 @@ def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
     # the crop shift is 10 degrees of the 720-beam, 270-degree scan with and without the translated views
     assert info["classifier"]["augment"] == {"max_shift": 27, "views": 1}
     assert info2["classifier"]["augment"] == {"max_shift": 27, "views": 5}
+    _, info5 = learn_appli([a], APPLIConfig(cma=cma, classifier_epochs=1, crop_shift=0.0), cloned=cloned, **quiet)
+    assert info5["classifier"]["augment"] == {"max_shift": 0, "views": 5}
     # another CMA-ES seed or other data: the sets are cloned again
     msgs.clear()
     _, info3 = learn_appli([a], APPLIConfig(cma=CMAConfig(popsize=4, maxiter=1, workers=1, seed=5),

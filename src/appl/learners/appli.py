@@ -40,7 +40,7 @@ class APPLIConfig:
     cma: CMA-ES settings of the per-intervention behaviour cloning. epsilon_u: the confidence threshold of Eq. 6.
     classifier_epochs, lr, batch, val_frac: EDL training (Adam). kl_annealing_epochs: lambda_t = min(1, t / this);
     0 = lambda 1 from the start, as the authors' code ran. weight_decay: Adam L2 (the authors: none).
-    augment: the authors' mirror / +-0.05 m noise / +-10 degree crop-shift augmentations and, with
+    augment: the authors' mirror / +-0.05 m noise / +-`crop_shift` degree (10) crop-shift augmentations and, with
     `translation` > 0, their translation augmentation: `translation_views` copies of every scan re-projected
     from a sensor moved by up to +-translation metres along each axis (one view drawn per sample and batch;
     view 0 is the recorded scan). path_check: context 0
@@ -66,6 +66,7 @@ class APPLIConfig:
     kl_annealing_epochs: int = 0
     weight_decay: float = 0.0
     augment: bool = True
+    crop_shift: float = 10.0
     translation: float = 0.10
     translation_views: int = 4
     path_check: bool = True
@@ -111,6 +112,8 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     cfg = cfg or APPLIConfig()
     if not interventions:
         raise ValueError("APPLI needs at least one intervention segment")
+    if cfg.crop_shift < 0:
+        raise ValueError(f"crop_shift must be >= 0 degrees (got {cfg.crop_shift})")
     if cfg.translation < 0 or cfg.translation_views < 0:
         raise ValueError(f"translation ({cfg.translation}) and translation_views ({cfg.translation_views}) must be "
                          ">= 0; 0 turns the translation augmentation off")
@@ -161,7 +164,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
                 for _ in range(cfg.translation_views)]
             x = np.stack(views, axis=1)  # (n, 1 + views, width)
         per_degree = x.shape[-1] / 270.0  # beams per degree of the full-width scan
-        aug = ScanAugment(APPLI_BEAMS, int(round(10 * per_degree)), mirror=True, noise=0.05 / 5.0)
+        aug = ScanAugment(APPLI_BEAMS, int(round(cfg.crop_shift * per_degree)), mirror=True, noise=0.05 / 5.0)
     else:
         x, aug = np.vstack([appli_features(sc) for sc in scans]), None
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
