@@ -51,8 +51,7 @@ class APPLDConfig:
     def settings(self) -> dict:
         """Everything that shapes the learned library, in JSON types: what a saved policy records, so that an
         experiment reuses it only when it would learn the same one."""
-        d = dataclasses.asdict(self)
-        d["cma"] = {k: d["cma"][k] for k in ("popsize", "maxiter", "sigma0", "seed", "tolfun")}
+        d = {**dataclasses.asdict(self), "cma": self.cma.budget()}
         return json.loads(json.dumps(d))
 
 

@@ -98,8 +98,7 @@ def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float]) -> s
         for name in ARRAYS:
             digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
         digest.update(json.dumps(seg.meta.get("nav_bounds")).encode())
-    budget = {k: getattr(cma, k) for k in ("popsize", "maxiter", "sigma0", "seed", "tolfun")}
-    digest.update(json.dumps({**budget, "h": [float(v) for v in h]}).encode())
+    digest.update(json.dumps({**cma.budget(), "h": [float(v) for v in h]}).encode())
     return digest.hexdigest()
 
 

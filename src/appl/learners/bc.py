@@ -81,6 +81,10 @@ class CMAConfig:
     backend: str = "local"  # "local" (process pool) or "ray"
     ray_address: str | None = None  # ray backend: a cluster address, None = start or join a local Ray
 
+    def budget(self) -> dict:
+        """The settings that shape the result (not where it runs): what decides whether saved sets can be reused."""
+        return {k: getattr(self, k) for k in ("popsize", "maxiter", "sigma0", "seed", "tolfun")}
+
 
 def _loss_task(args) -> float:
     seg, theta, space, h, nav = args
