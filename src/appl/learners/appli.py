@@ -153,7 +153,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         log(f"APPLI: {len(none)} observed scans as no-context samples")
     net = seeded(cfg.seed, lambda: ConvScanNet(APPLI_BEAMS, len(interventions)))
     if cfg.augment:
-        # full-width features; each batch takes a shifted (up to 10 degrees), mirrored, noisy centre crop
+        # full-width features; each batch takes a shifted (up to crop_shift degrees), mirrored, noisy centre crop
         x = np.vstack([appli_features(sc, beams=sc.shape[1]) for sc in scans])
         if cfg.translation > 0 and cfg.translation_views > 0:
             raw = np.vstack(scans)

@@ -28,6 +28,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from appl.robot.laser import LaserConfig
+
 APPLI_BEAMS = 640  # the central beams APPLI's classifier reads (the authors' crop of the 720-beam scan)
 
 
@@ -80,8 +82,8 @@ def scan_augment(feats_full: np.ndarray, rng: np.random.Generator, beams: int = 
     return out.astype(np.float32)
 
 
-def translate_scans(scans: np.ndarray, shifts: np.ndarray, angle_min: float = -2.35619, angle_max: float = 2.35619
-                    ) -> np.ndarray:
+def translate_scans(scans: np.ndarray, shifts: np.ndarray, angle_min: float = LaserConfig.angle_min,
+                    angle_max: float = LaserConfig.angle_max) -> np.ndarray:
     """The scans (n, beams) as seen from a sensor moved by shifts (n, 2) metres in its own frame: a ray
     re-projection (the authors' +-0.10 m translation augmentation). Each return is moved into the new frame and
     put in the beam of its new bearing (the nearest return wins a beam); beams no return falls into, such as
