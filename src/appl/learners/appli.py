@@ -48,6 +48,15 @@ class APPLIConfig:
     window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). use_confidence: False = the seed's
     ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations.
 
+    Deviation (named): confident_share, classifier_max_factor. After the authors' `classifier_epochs`, training
+    goes on (a fifth of them at a time, up to `classifier_max_factor` times as many) while some context has less than
+    `confident_share` of its own training samples at confidence >= epsilon_u; 0 = the authors' fixed epochs.
+    Why: Eq. 6 applies a context only where the classifier reaches epsilon_u, and our interventions are short
+    (6 s, 120 scans), so 500 epochs are a few thousand Adam updates. After them the classifier put only 0 to 21%
+    of three of the four (A+B) interventions' own scans above 0.8 (median confidence 0.48 to 0.59). The learned
+    sets then seldom applied where they had been taught. The authors' epoch count was set for their own (unknown)
+    amount of data.
+
     Deviation (named): observations. The authors train the EDL classifier on the intervention segments only, so
     nothing teaches it where to be unsure, and a conv net is confident on scans unlike any it saw (ours picked
     the fast open-region set, 0.02 m inflation, in cluttered BARN worlds where the default succeeds and that set
@@ -60,6 +69,8 @@ class APPLIConfig:
     cma: CMAConfig = field(default_factory=CMAConfig)
     epsilon_u: float = 0.8
     classifier_epochs: int = 500
+    confident_share: float = 0.9
+    classifier_max_factor: float = 6.0
     lr: float = 3e-4
     batch: int = 32
     val_frac: float = 0.2
@@ -116,6 +127,12 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     if cfg.translation < 0 or cfg.translation_views < 0:
         raise ValueError(f"translation ({cfg.translation}) and translation_views ({cfg.translation_views}) must be "
                          ">= 0; 0 turns the translation augmentation off")
+    if not 0.0 <= cfg.confident_share <= 1.0:
+        raise ValueError(f"confident_share must be in [0, 1] (got {cfg.confident_share}); 0 trains the fixed "
+                         "classifier_epochs")
+    if cfg.classifier_max_factor < 1:
+        raise ValueError(f"classifier_max_factor must be >= 1 (got {cfg.classifier_max_factor}); 1 trains the "
+                         "fixed classifier_epochs")
     if cfg.observation_share < 0:
         raise ValueError(f"observation_share must be >= 0 (got {cfg.observation_share})")
     t0 = time.perf_counter()
@@ -168,7 +185,10 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
         x, aug = np.vstack([appli_features(sc) for sc in scans]), None
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
-                             val_frac=cfg.val_frac, augment=aug, seed=cfg.seed)
+                             val_frac=cfg.val_frac, augment=aug, seed=cfg.seed,
+                             until_confident=(cfg.epsilon_u, cfg.confident_share) if cfg.confident_share > 0
+                             else None, max_epochs=round(cfg.classifier_max_factor * cfg.classifier_epochs),
+                             check_every=max(1, cfg.classifier_epochs // 5))
     # seconds: the whole learning time, the cloning's included when its sets were reused from an earlier run
     classifier_seconds = time.perf_counter() - t_classifier
     if aug is not None:
