@@ -107,6 +107,12 @@ def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
     assert info4["bc_key"] != info["bc_key"]
     with pytest.raises(ValueError, match="translation"):
         learn_appli([a], APPLIConfig(cma=cma, translation=-0.1), **quiet)
+    with pytest.raises(ValueError, match="confident_share"):
+        learn_appli([a], APPLIConfig(cma=cma, confident_share=1.5), cloned=cloned, **quiet)
+    with pytest.raises(ValueError, match="classifier_max_factor"):
+        learn_appli([a], APPLIConfig(cma=cma, classifier_max_factor=0.5), cloned=cloned, **quiet)
+    # the training record says how many epochs ran (at most classifier_max_factor x classifier_epochs)
+    assert 1 <= info5["classifier"]["epochs"] <= 6 and set(info5["classifier"]["confident_share"]) == {"0"}
 
 
 def test_manual_segmentation_of_a_full_demonstration_follows_the_course_regions(learned):
