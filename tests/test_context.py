@@ -57,9 +57,8 @@ def test_training_goes_on_until_each_context_is_confident_on_its_own_samples():
     x = np.vstack([rng.normal((-2, 0), 0.3, (200, 2)), rng.normal((2, 0), 0.3, (200, 2))]).astype(np.float32)
     y = np.array([0] * 200 + [1] * 200)
     runs = {}
-    for name, kw in (("fixed", {}), ("until", {"until_confident": (0.8, 0.95), "max_epochs": 400,
-                                              "check_every": 2}), ("capped", {"until_confident": (0.8, 0.95),
-                                                                                "max_epochs": 6})):
+    for name, kw in (("fixed", {}), ("until", {"until_confident": 0.95, "max_epochs": 400, "check_every": 2}),
+                     ("capped", {"until_confident": 0.95, "max_epochs": 6})):
         torch.manual_seed(0)
         net = nn.Sequential(nn.Linear(2, 16), nn.ReLU(), nn.Linear(16, 2))
         runs[name] = train_classifier(net, x, y, evidential=True, epochs=2, lr=1e-3, batch=32, annealing_epochs=0,
@@ -68,7 +67,7 @@ def test_training_goes_on_until_each_context_is_confident_on_its_own_samples():
     assert 2 < runs["until"]["epochs"] < 400 and min(runs["until"]["confident_share"].values()) >= 0.95
     assert runs["capped"]["epochs"] == 6  # never past max_epochs
     with pytest.raises(ValueError, match="evidential"):
-        train_classifier(nn.Linear(2, 2), x, y, evidential=False, epochs=1, until_confident=(0.8, 0.9))
+        train_classifier(nn.Linear(2, 2), x, y, evidential=False, epochs=1, until_confident=0.9)
 
 
 def test_no_context_samples_teach_the_edl_classifier_where_to_be_unsure():

@@ -186,8 +186,8 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     stats = train_classifier(net, x, y, evidential=True, epochs=cfg.classifier_epochs, lr=cfg.lr, batch=cfg.batch,
                              annealing_epochs=cfg.kl_annealing_epochs, weight_decay=cfg.weight_decay,
                              val_frac=cfg.val_frac, augment=aug, seed=cfg.seed,
-                             until_confident=(cfg.epsilon_u, cfg.confident_share) if cfg.confident_share > 0
-                             else None, max_epochs=round(cfg.classifier_max_factor * cfg.classifier_epochs),
+                             epsilon_u=cfg.epsilon_u, until_confident=cfg.confident_share or None,
+                             max_epochs=round(cfg.classifier_max_factor * cfg.classifier_epochs),
                              check_every=max(1, cfg.classifier_epochs // 5))
     # seconds: the whole learning time, the cloning's included when its sets were reused from an earlier run
     classifier_seconds = time.perf_counter() - t_classifier

@@ -226,16 +226,16 @@ def edl_loss(logits: torch.Tensor, y: torch.Tensor, epoch: int, annealing_epochs
 def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: bool, epochs: int = 100,
                      lr: float = 1e-3, batch: int = 64, seed: int = 0, annealing_epochs: int = 10,
                      weight_decay: float = 0.0, val_frac: float = 0.25, augment: ScanAugment | None = None,
-                     until_confident: tuple[float, float] | None = None, max_epochs: int | None = None,
+                     epsilon_u: float = 0.8, until_confident: float | None = None, max_epochs: int | None = None,
                      check_every: int = 100) -> dict:
     """Train on (x, y); returns {"train_acc", "val_acc", "epochs"} on a (1 - val_frac) / val_frac split.
 
     Evidential only: y < 0 marks a sample of no context (see `edl_loss`); accuracies count the labelled samples,
     "none_confidence" is the mean confidence on the unlabelled ones (0 = the classifier is unsure there), and
-    "confident_share" is, per context, the share of its training samples with confidence >= epsilon_u (that of
-    `until_confident`, else 0.8): where Eq. 6 would apply that context's parameters on the data that defines it.
-    `until_confident` = (epsilon_u, share): after `epochs`, keep training `check_every` epochs at a time, up to
-    `max_epochs`, while some context has less than `share` of its training samples that confident.
+    "confident_share" is, per context, the share of its training samples with confidence >= `epsilon_u`: where
+    Eq. 6 would apply that context's parameters on the data that defines it. `until_confident` (a share): after
+    `epochs`, keep training `check_every` epochs at a time, up to `max_epochs`, while some context has less than
+    that share of its training samples that confident.
 
     `augment` (a ScanAugment on full-width features), if given, makes each training batch; accuracy is then
     measured on its `eval_view` (the centre crop the deployed policy sees). `seed` draws the split, the batch
@@ -256,7 +256,7 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
         raise ValueError("until_confident needs the evidential classifier (its confidence)")
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     xe = torch.as_tensor(augment.eval_view(x)) if augment is not None else xt
-    eps_u = until_confident[0] if until_confident is not None else 0.8
+    limit = max(epochs, max_epochs or epochs)
     tr_l, val_l = tr[y[tr] >= 0], val[y[val] >= 0]
 
     def run_epochs(first: int, last: int) -> None:
@@ -280,16 +280,15 @@ def train_classifier(net: nn.Module, x: np.ndarray, y: np.ndarray, evidential: b
         if not evidential:
             return logits, {}
         conf = edl_outputs(logits)["confidence"].numpy()
-        return logits, {int(k): float((conf[tr_l][y[tr_l] == k] >= eps_u).mean()) for k in np.unique(y[tr_l])}
+        return logits, {int(k): float((conf[tr_l][y[tr_l] == k] >= epsilon_u).mean()) for k in np.unique(y[tr_l])}
 
     run_epochs(0, epochs)
     done = epochs
     logits, share = evaluate()
     # Eq. 6 applies a context only where the classifier reaches epsilon_u: on short interventions the authors'
     # 500 epochs are too few updates for that, even on the segment the context was learned from
-    while until_confident is not None and done < (max_epochs or epochs) and share and \
-            min(share.values()) < until_confident[1]:
-        step = min(check_every, (max_epochs or epochs) - done)
+    while until_confident is not None and done < limit and share and min(share.values()) < until_confident:
+        step = min(check_every, limit - done)
         run_epochs(done, done + step)
         done += step
         logits, share = evaluate()
