@@ -43,3 +43,9 @@ def test_main_job_quick(tmp_path, capsys):
     assert main(["demo", "--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "default" in out and "appld-open-space" in out and (tmp_path / "report.md").exists()
+
+
+def test_appli_experiment_rejects_a_confident_share_outside_0_1(tmp_path, capsys):
+    assert main(["experiment", "appli", "--quick", "--confident-share", "1.5", "--out", str(tmp_path)]) == 2
+    assert "--confident-share must be in [0, 1]" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # rejected before any work

@@ -164,10 +164,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.name == "appli":
         from appl.experiments.appli import run_appli_experiment
 
+        if args.confident_share is not None and not 0.0 <= args.confident_share <= 1.0:
+            raise CliError(f"--confident-share must be in [0, 1] (got {args.confident_share}); 0 trains the "
+                           "authors' fixed 500 epochs")
+
         run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
                              trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,
                              barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn,
-                             cma_iters=args.cma_iters)
+                             cma_iters=args.cma_iters, confident_share=args.confident_share)
         return 0
     if args.name == "appld":
         from appl.experiments.appld import run_appld_experiment
@@ -317,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="appld/appli: CMA-ES generations per context (popsize 12; the authors: up to 800)")
     x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
                    help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
+    x.add_argument("--confident-share", type=float, default=None, metavar="F",
+                   help="appli: train the classifier on until F of each context's scans are confident (default "
+                        "0.9; 0 = the authors' fixed 500 epochs)")
     x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
     x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)

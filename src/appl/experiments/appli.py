@@ -150,7 +150,8 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
 def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
                          trials: int | None = None, cma_iters: int = 15, barn: bool = True,
                          barn_worlds: str | None = None, barn_trials: int | None = None,
-                         barn_root=None) -> dict[str, Path]:
+                         barn_root=None, confident_share: float | None = None) -> dict[str, Path]:
+    """`confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -162,6 +163,8 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
     acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 500, lr=1e-3 if quick else 3e-4,
                        seed=seed)
+    if confident_share is not None:
+        acfg.confident_share = confident_share
     rules = InterventionRules(max_interventions=3 if quick else 10)
 
     # 1-2. interaction and learning
