@@ -47,5 +47,5 @@ def test_main_job_quick(tmp_path, capsys):
 
 def test_appli_experiment_rejects_a_confident_share_outside_0_1(tmp_path, capsys):
     assert main(["experiment", "appli", "--quick", "--confident-share", "1.5", "--out", str(tmp_path)]) == 2
-    assert "--confident-share must be in [0, 1]" in capsys.readouterr().err
+    assert "--confident-share: confident_share must be in [0, 1] (got 1.5)" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # rejected before any work

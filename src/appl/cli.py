@@ -163,10 +163,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     args.out = args.out or f"runs/experiment-{args.name}"
     if args.name == "appli":
         from appl.experiments.appli import run_appli_experiment
+        from appl.learners.appli import APPLIConfig
 
-        if args.confident_share is not None and not 0.0 <= args.confident_share <= 1.0:
-            raise CliError(f"--confident-share must be in [0, 1] (got {args.confident_share}); 0 trains the "
-                           "authors' fixed 500 epochs")
+        if args.confident_share is not None:
+            try:
+                APPLIConfig(confident_share=args.confident_share).check()
+            except ValueError as exc:
+                raise CliError(f"--confident-share: {exc}") from None
 
         run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
                              trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,

@@ -165,6 +165,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
                        seed=seed)
     if confident_share is not None:
         acfg.confident_share = confident_share
+    acfg.check()  # before the interventions and any learning
     rules = InterventionRules(max_interventions=3 if quick else 10)
 
     # 1-2. interaction and learning

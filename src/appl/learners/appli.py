@@ -92,6 +92,22 @@ class APPLIConfig:
         """Everything but the CMA-ES budget: what a saved library records, to tell whether it can be reused."""
         return {k: v for k, v in dataclasses.asdict(self).items() if k != "cma"}
 
+    def check(self) -> None:
+        """Raise ValueError naming the first setting out of its range (before any learning starts)."""
+        if self.crop_shift < 0:
+            raise ValueError(f"crop_shift must be >= 0 degrees (got {self.crop_shift})")
+        if self.translation < 0 or self.translation_views < 0:
+            raise ValueError(f"translation ({self.translation}) and translation_views ({self.translation_views}) "
+                             "must be >= 0; 0 turns the translation augmentation off")
+        if not 0.0 <= self.confident_share <= 1.0:
+            raise ValueError(f"confident_share must be in [0, 1] (got {self.confident_share}); 0 trains the fixed "
+                             "classifier_epochs")
+        if self.classifier_max_factor < 1:
+            raise ValueError(f"classifier_max_factor must be >= 1 (got {self.classifier_max_factor}); 1 trains the "
+                             "fixed classifier_epochs")
+        if self.observation_share < 0:
+            raise ValueError(f"observation_share must be >= 0 (got {self.observation_share})")
+
 
 def thin_observations(observations: list[Segment], n_max: int) -> np.ndarray:
     """At most n_max scans (rows), evenly spaced over all observation steps."""
@@ -122,19 +138,7 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     cfg = cfg or APPLIConfig()
     if not interventions:
         raise ValueError("APPLI needs at least one intervention segment")
-    if cfg.crop_shift < 0:
-        raise ValueError(f"crop_shift must be >= 0 degrees (got {cfg.crop_shift})")
-    if cfg.translation < 0 or cfg.translation_views < 0:
-        raise ValueError(f"translation ({cfg.translation}) and translation_views ({cfg.translation_views}) must be "
-                         ">= 0; 0 turns the translation augmentation off")
-    if not 0.0 <= cfg.confident_share <= 1.0:
-        raise ValueError(f"confident_share must be in [0, 1] (got {cfg.confident_share}); 0 trains the fixed "
-                         "classifier_epochs")
-    if cfg.classifier_max_factor < 1:
-        raise ValueError(f"classifier_max_factor must be >= 1 (got {cfg.classifier_max_factor}); 1 trains the "
-                         "fixed classifier_epochs")
-    if cfg.observation_share < 0:
-        raise ValueError(f"observation_share must be >= 0 (got {cfg.observation_share})")
+    cfg.check()
     t0 = time.perf_counter()
     key = bc_key(interventions, cfg.cma, cfg.h)
     if cloned is not None and cloned.get("bc_key") == key:
