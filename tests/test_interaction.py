@@ -1,5 +1,6 @@
 """Interaction data: recording a simulated teleoperator, the dataset format, its errors."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -129,8 +130,22 @@ def test_type_a_intervention_when_stuck():
     crawl = FixedPolicy({"max_vel_x": 0.2, "max_vel_theta": 0.314})
     person = SimulatedIntervener(w, rules=InterventionRules(type_b=False, stuck_progress=1.5, stuck_seconds=4.0,
                                                             segment_seconds=2.0, max_interventions=1), seed=0)
-    segs, _ = person.watch(crawl, seed=0, config=EpisodeConfig(time_limit=20))
+    segs, _ = person.watch(crawl, seed=0, config=EpisodeConfig(time_limit=40))
     assert len(segs) == 1 and segs[0].meta["type"] == "A"
+    # the problem began when progress stalled (4 s before the trigger, here right after the start); the reset is
+    # `lookback` s before that (here: the start), and the person drives on until past where the robot was stuck
+    meta, rules = segs[0].meta, person.rules
+    assert meta["onset"] == pytest.approx(meta["t"] - 4.0)
+    at = {k: person._progress(*meta[k][:2]) for k in ("reset_state", "trigger_state")}
+    assert at["reset_state"] == pytest.approx(0.0, abs=1e-6) and at["trigger_state"] > 0.5
+    assert person._progress(*segs[0].pose[-1, :2]) >= at["trigger_state"] + rules.pass_margin - 0.1  # last tick
+    # the previous rule: `lookback` s before the trigger, into the stall, for exactly `segment_seconds`
+    before = SimulatedIntervener(w, rules=dataclasses.replace(rules, reset_from="trigger"), seed=0)
+    old, _ = before.watch(crawl, seed=0, config=EpisodeConfig(time_limit=40))
+    assert before._progress(*old[0].meta["reset_state"][:2]) > 0.3
+    assert old[0].t[-1] - old[0].t[0] == pytest.approx(rules.segment_seconds, abs=0.11)
+    with pytest.raises(ValueError, match="reset_from"):
+        InterventionRules(reset_from="later")
 
 
 def test_keyboard_driver_records_what_the_keys_say():
