@@ -146,6 +146,39 @@ def test_register_policy_kind(tmp_path):
         parse_policy_arg("learned=testkind:/nonexistent/file.bin")
 
 
+def test_a_changed_policy_file_is_another_policy(tmp_path, capsys):
+    """A relearned policy file must not resume the rows of the old one (specs carry the file's sha256)."""
+    from appl.demo import SHIPPED_APPLR
+    from appl.eval.protocols import RunMismatchError
+    from appl.eval.runner import evaluate_or_set_aside
+
+    register_policy_kind("testkind", lambda spec: FixedPolicy(name=spec.name), help="a test kind")
+    weights = tmp_path / "w.bin"
+    weights.write_bytes(b"first")
+    one = dataclasses.replace(TINY, worlds="gen:1@applr", trials=1, time_limit=2.0)
+    run = tmp_path / "run"
+    evaluate([parse_policy_arg(f"learned=testkind:{weights}")], one, out_dir=run, workers=1, progress=False)
+    weights.write_bytes(b"relearned")
+    again = [parse_policy_arg(f"learned=testkind:{weights}")]
+    with pytest.raises(RunMismatchError, match="different evaluation.*policies.*files"):
+        evaluate(again, one, out_dir=run, workers=1, progress=False)
+    # experiments set the outdated run aside and evaluate anew
+    evaluate_or_set_aside(run, again, one, workers=1, progress=False)
+    assert "moving" in capsys.readouterr().out
+    assert len(read_rows(run / "rows.csv").rows) == 1 and len(read_rows(tmp_path / "run.old" / "rows.csv").rows) == 1
+    saved = json.loads((run / "config.json").read_text())["policies"][0]["data"]
+    assert saved["sha256"] == again[0].data["sha256"]
+    # a file that changes while an evaluation runs is refused when a worker loads it
+    copy = tmp_path / "applr.pt"
+    shutil.copy(SHIPPED_APPLR, copy)
+    spec = parse_policy_arg(f"n=neural:{copy}")
+    build_policy(spec)
+    with copy.open("ab") as f:
+        f.write(b"\0")
+    with pytest.raises(EvalError, match="changed after the evaluation started"):
+        build_policy(spec)
+
+
 # ---------------------------------------------------------------------------------------------- statistics
 def test_welch_against_hand_formula():
     a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 4.0, 6.0, 9.0, 10.0]

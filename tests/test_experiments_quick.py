@@ -31,6 +31,22 @@ def test_quick_experiment_writes_its_reports(name, tmp_path):
         assert "intervention" in kinds and "observation" in kinds
         meta = ParameterLibraryPolicy.load(tmp_path / "appli_AB.pt").meta
         assert 0.0 <= meta["classifier"]["none_confidence"] <= 1.0 and meta["config"]["observations"] is True
+        res = json.loads((tmp_path / "appli_experiment.json").read_text())
+        assert res["intervention_rules"]["reset_from"] == "onset"
+
+
+def test_appli_experiment_learns_again_when_the_interaction_data_change(tmp_path, capsys):
+    args = ["experiment", "appli", "--quick", "--workers", "1", "--no-barn", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert main(args) == 0  # the same people and settings: every library is reused
+    out = capsys.readouterr().out
+    assert out.count("reusing") >= 3 and "learning again" not in out
+    # the earlier reset rule gives other interventions: the libraries learned from them are learned again
+    assert main(args + ["--reset-from", "trigger"]) == 0
+    out = capsys.readouterr().out
+    assert "was learned with other interaction data; learning again" in out
+    res = json.loads((tmp_path / "appli_experiment.json").read_text())
+    assert res["intervention_rules"]["reset_from"] == "trigger" and res["intervention_rules"]["lookback"] == 3.0
 
 
 def test_quick_applr_experiment_trains_and_evaluates(tmp_path):

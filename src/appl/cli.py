@@ -174,7 +174,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
                              trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,
                              barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn,
-                             cma_iters=args.cma_iters, confident_share=args.confident_share)
+                             cma_iters=args.cma_iters, confident_share=args.confident_share,
+                             reset_from=args.reset_from)
         return 0
     if args.name == "appld":
         from appl.experiments.appld import run_appld_experiment
@@ -327,6 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--confident-share", type=float, default=None, metavar="F",
                    help="appli: train the classifier on until F of each context's scans are confident (default "
                         "0.9; 0 = the authors' fixed 500 epochs)")
+    x.add_argument("--reset-from", choices=("onset", "trigger"), default="onset",
+                   help="appli: the simulated intervener resets the robot to before the problem began (onset, "
+                        "default) or 3 s before it intervened (trigger, the earlier rule)")
     x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
     x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
     common(x)

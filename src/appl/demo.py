@@ -13,10 +13,10 @@ import json
 from pathlib import Path
 
 from appl.eval.cli_eval import _print_table
-from appl.eval.policyspec import PolicySpec, fixed_spec
+from appl.eval.policyspec import PolicySpec, file_spec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import write_report
-from appl.eval.runner import evaluate
+from appl.eval.runner import evaluate_or_set_aside
 from appl.nav.params import APPL_SPACE
 
 APPLD_OPEN_SPACE = [1.91, 1.70, 10, 47, 0.08, 0.71, 0.35, 0.23]
@@ -26,7 +26,7 @@ SHIPPED_APPLR = Path(__file__).parent / "data" / "applr.pt"
 def demo_policies() -> list[PolicySpec]:
     pols = [fixed_spec("default"), fixed_spec("appld-open-space", APPL_SPACE.validate(APPLD_OPEN_SPACE, "raise"))]
     if SHIPPED_APPLR.exists():
-        pols.append(PolicySpec("applr", "neural", {"path": str(SHIPPED_APPLR)}, "appl.eval.policyspec"))
+        pols.append(file_spec("applr", "neural", SHIPPED_APPLR))
     return pols
 
 
@@ -37,8 +37,8 @@ def run_demo(out: Path, n_worlds: int = 6, seed: int = 0, quick: bool = False, w
     trials = 1 if quick else 2
     print(f"appl demo: {len(demo_policies())} policies x {n_worlds} generated worlds x {trials} trial(s), "
           f"BARN Challenge rules (success within 1 m, collision ends the trial, {protocol.time_limit:.0f} s limit)")
-    run = evaluate(demo_policies(), protocol, worlds_spec=f"gen:{n_worlds}", trials=trials, workers=workers,
-                   out_dir=out, progress=True)
+    run = evaluate_or_set_aside(out, demo_policies(), protocol, worlds_spec=f"gen:{n_worlds}", trials=trials,
+                                workers=workers, progress=True)
     report = write_report(run, baseline="default", gallery=1 if quick else 2)
     _print_table(run)
     summary = json.loads((run / "summary.json").read_text())

@@ -17,6 +17,7 @@ Command-line syntax (`parse_policy_arg`):
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -65,12 +66,27 @@ class _Kind:
 _KINDS: dict[str, _Kind] = {}
 
 
+def file_digest(path: str | Path) -> str:
+    """sha256 of a policy file: what identifies a file-based policy (a relearned file is another policy)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def _parse_path_arg(name: str, arg: str) -> dict[str, Any]:
-    """Default argument parser of a registered kind: ARG is a file the builder loads."""
+    """Default argument parser of a registered kind: ARG is a file the builder loads, stored with its sha256 so
+    that a resumed evaluation notices a changed file."""
     path = Path(arg).expanduser()
     if not path.is_file():
         raise EvalError(f"policy {name!r}: file {arg!r} not found; give an existing file (NAME=KIND:FILE)")
-    return {"path": str(path.resolve())}
+    return {"path": str(path.resolve()), "sha256": file_digest(path)}
+
+
+def file_spec(name: str, kind: str, path: str | Path) -> PolicySpec:
+    """The spec of a file-based policy of a registered kind (e.g. "library", "neural"), as NAME=KIND:PATH."""
+    return PolicySpec(name, kind, _KINDS[kind].parse(name, str(path)), _KINDS[kind].builder.__module__)
 
 
 def register_policy_kind(kind: str, builder: Builder, parse: ArgParser | None = None, help: str = "") -> None:
@@ -236,8 +252,15 @@ def _file_builder(loader: str) -> Builder:
         import importlib
 
         mod, cls = loader.split(":")
+        path, want = spec.data["path"], spec.data.get("sha256")
         try:
-            pol = getattr(importlib.import_module(mod), cls).load(spec.data["path"])
+            if want is not None and file_digest(path) != want:
+                raise EvalError(f"policy {spec.name!r}: {path} changed after the evaluation started (sha256 "
+                                f"differs); evaluate it again in a new --out or with --no-resume")
+        except OSError as exc:
+            raise EvalError(f"policy {spec.name!r}: cannot read {path} ({exc})") from None
+        try:
+            pol = getattr(importlib.import_module(mod), cls).load(path)
         except ParamError as exc:
             raise EvalError(str(exc)) from None
         pol.name = spec.name

@@ -29,6 +29,10 @@ class EvalError(ValueError):
     """Bad input to the evaluation harness. The message names the problem and the fix."""
 
 
+class RunMismatchError(EvalError):
+    """The output folder holds rows of a different evaluation (other policies, worlds, trials or protocol)."""
+
+
 @dataclass(frozen=True)
 class Protocol:
     name: str

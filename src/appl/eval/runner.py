@@ -25,6 +25,7 @@ import io
 import json
 import math
 import os
+import shutil
 import socket
 import sys
 import time
@@ -35,7 +36,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 from appl.eval.policyspec import PolicySpec, build_policy
-from appl.eval.protocols import OUTCOMES, EvalError, Protocol, barn_score, episode_config, get_protocol, trial_time
+from appl.eval.protocols import (
+    OUTCOMES,
+    EvalError,
+    Protocol,
+    RunMismatchError,
+    barn_score,
+    episode_config,
+    get_protocol,
+    trial_time,
+)
 from appl.eval.protocols import worlds_for as _worlds_for
 from appl.meta import run_record, spawn_pool_possible, to_jsonable, write_json_atomic, write_text_atomic
 
@@ -298,7 +308,7 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
             out.append(f"worlds ({len(old.get(k) or [])} -> {len(new[k])} worlds)")
         elif k == "policies":
             out.append(f"policies ({[p['name'] for p in old.get(k) or []]} -> {[p['name'] for p in new[k]]}, "
-                       "or their parameters)")
+                       "or their parameters or files)")
         else:
             out.append(f"{k} ({old.get(k)!r} -> {new[k]!r})")
     return ", ".join(out)
@@ -368,6 +378,22 @@ def write_parquet(rows: Sequence[dict[str, Any]], path: Path) -> Path | None:
     pq.write_table(table, tmp)
     os.replace(tmp, path)
     return path
+
+
+def evaluate_or_set_aside(out_dir: str | Path, *args: Any, **kwargs: Any) -> Path:
+    """`evaluate(..., out_dir=out_dir)` for experiments that relearn their policies: resume when out_dir holds
+    the same evaluation; when it holds another one (e.g. a relearned policy file), move it to out_dir.old
+    (replacing an older one) and evaluate anew, so rows of an outdated policy never mix with new ones."""
+    out = Path(out_dir)
+    try:
+        return evaluate(*args, out_dir=out, **kwargs)
+    except RunMismatchError as exc:
+        old = out.with_name(out.name + ".old")
+        print(f"{exc}\nthe experiment's policies changed: moving {out} to {old} and evaluating again")
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(out, old)
+        return evaluate(*args, out_dir=out, **kwargs)
 
 
 def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_spec: str | None = None,
@@ -449,8 +475,8 @@ def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_sp
                                 ) from None
             new_id = _identity(config)
             if old_id != new_id:
-                raise EvalError(f"{out} holds a different evaluation ({_differences(old_id, new_id)}); "
-                                "use a new --out, or --no-resume to discard its rows")
+                raise RunMismatchError(f"{out} holds a different evaluation ({_differences(old_id, new_id)}); "
+                                       "use a new --out, or --no-resume to discard its rows")
             rf = read_rows(rows_path)
             if rf.partial_tail:  # a kill cut the last line: drop it so appended rows start on a fresh line
                 os.truncate(rows_path, rf.complete_bytes)

@@ -21,10 +21,10 @@ import numpy as np
 
 from appl.datasets.interaction import Segment
 from appl.episode.runner import EpisodeConfig, run_episode
-from appl.eval.policyspec import PolicySpec, build_policy, fixed_spec
+from appl.eval.policyspec import PolicySpec, build_policy, file_spec, fixed_spec
 from appl.eval.protocols import Protocol, episode_config, get_protocol
 from appl.eval.report import load_run, write_report
-from appl.eval.runner import evaluate, trial_seed
+from appl.eval.runner import evaluate_or_set_aside, trial_seed
 from appl.eval.stats import clean, policy_times, welch
 from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
@@ -78,8 +78,9 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     n_trials = trials or (2 if quick else protocol.trials)
     protocol = dataclasses.replace(protocol, seed=seed)
     specs = [fixed_spec("default"), fixed_spec("no-context", theta_all),
-             PolicySpec("appld", "library", {"path": str(policy_path.resolve())}, "appl.eval.policyspec")]
-    run = evaluate(specs, protocol, worlds_spec=course_spec, trials=n_trials, workers=workers, out_dir=out / "eval")
+             file_spec("appld", "library", policy_path)]
+    run = evaluate_or_set_aside(out / "eval", specs, protocol, worlds_spec=course_spec, trials=n_trials,
+                                workers=workers)
     report = write_report(run, baseline="default", gallery=0 if quick else 2)
     # the demonstrator itself, same course, fresh drives
     demo_times, first_demo = [], None  # the first drive and its outcome, for the region breakdown

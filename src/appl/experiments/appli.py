@@ -36,15 +36,15 @@ import numpy as np
 
 from appl.datasets.interaction import InteractionDataset, Segment, sub_segment
 from appl.episode.runner import EpisodeConfig
-from appl.eval.policyspec import PolicySpec, fixed_spec
+from appl.eval.policyspec import PolicySpec, file_spec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import load_run, write_report
-from appl.eval.runner import evaluate
+from appl.eval.runner import evaluate_or_set_aside
 from appl.eval.stats import clean, policy_times, welch
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
-from appl.learners.appli import APPLIConfig, learn_appli
+from appl.learners.appli import APPLIConfig, bc_key, learn_appli
 from appl.learners.bc import CMAConfig
 from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
@@ -84,7 +84,7 @@ def segment_by_region(demo: Segment, world: World, min_steps: int = 20) -> list[
 
 
 def _library_spec(name: str, path: Path) -> PolicySpec:
-    return PolicySpec(name, "library", {"path": str(path.resolve())}, "appl.eval.policyspec")
+    return file_spec(name, "library", path)
 
 
 def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
@@ -93,13 +93,17 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     slug = label.replace("+", "")
     with_c, without_c = out / f"appli_{slug}.pt", out / f"appli_{slug}_noconf.pt"
     cloned = None
+    # what the library was learned from: the segments with the BC budget, and the observed stretches
+    data_key = [bc_key(segments, cfg.cma, cfg.h), bc_key(list(observations or []), cfg.cma, cfg.h)]
     if with_c.exists() and without_c.exists():
         old = ParameterLibraryPolicy.load(with_c)
         meta = old.meta
-        if json.loads(json.dumps(meta.get("config"))) == json.loads(json.dumps(cfg.settings())):
+        same_settings = json.loads(json.dumps(meta.get("config"))) == json.loads(json.dumps(cfg.settings()))
+        if same_settings and meta.get("data_key") == data_key:
             print(f"APPLI ({label}): reusing {with_c}")
             return with_c, without_c, meta
-        print(f"APPLI ({label}): {with_c} was learned with other APPLI settings; learning again")
+        why = "other APPLI settings" if not same_settings else "other interaction data"
+        print(f"APPLI ({label}): {with_c} was learned with {why}; learning again")
         cloned = {**meta, "library": old.library}  # learn_appli reuses its sets if the segments and BC match
     data_dir = out / "interactions" / slug
     if data_dir.exists():
@@ -108,7 +112,7 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     for seg in segments + list(observations or []):
         data.append(seg)
     policy, info = learn_appli(segments, cfg, observations=observations, cloned=cloned)
-    info = {**info, "data": str(data_dir),
+    info = {**info, "data": str(data_dir), "data_key": data_key,
             "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
                           "reset_state": s.meta.get("reset_state")} for s in segments]}
     policy.meta = info
@@ -150,8 +154,11 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
 def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
                          trials: int | None = None, cma_iters: int = 15, barn: bool = True,
                          barn_worlds: str | None = None, barn_trials: int | None = None,
-                         barn_root=None, confident_share: float | None = None) -> dict[str, Path]:
-    """`confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs)."""
+                         barn_root=None, confident_share: float | None = None,
+                         reset_from: str = "onset") -> dict[str, Path]:
+    """`confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs).
+    `reset_from`: where the simulated intervener puts the robot back (InterventionRules.reset_from; "trigger"
+    is the earlier rule, 3 s before the trigger)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -166,7 +173,8 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     if confident_share is not None:
         acfg.confident_share = confident_share
     acfg.check()  # before the interventions and any learning
-    rules = InterventionRules(max_interventions=3 if quick else 10)
+    rules = InterventionRules(max_interventions=3 if quick else 10, reset_from=reset_from,
+                              lookback=3.0 if reset_from == "trigger" else InterventionRules.lookback)
 
     # 1-2. interaction and learning
     libs: dict[str, tuple[Path, Path]] = {}
@@ -209,8 +217,8 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     tables: dict[str, dict] = {}
     for name, kinds in (("training", train_kinds), ("unseen", unseen_kinds)):
         spec = "course:" + "+".join(kinds) + f",seed={seed}"
-        run = evaluate(course_policies, protocol, worlds_spec=spec, trials=n_trials, workers=workers,
-                       out_dir=out / name)
+        run = evaluate_or_set_aside(out / name, course_policies, protocol, worlds_spec=spec, trials=n_trials,
+                                    workers=workers)
         reports[name] = write_report(run, baseline="default", gallery=0)
         tables[name] = _course_table(run, names)
 
@@ -227,15 +235,16 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
             bprotocol = dataclasses.replace(bprotocol, time_limit=20.0)
         spec = _barn_worlds(barn_worlds, quick, barn_root)
         btrials = barn_trials or (2 if quick else 12)
-        run = evaluate(barn_policies, bprotocol, worlds_spec=spec, trials=btrials, workers=workers,
-                       out_dir=out / "barn", barn_root=barn_root)
+        run = evaluate_or_set_aside(out / "barn", barn_policies, bprotocol, worlds_spec=spec, trials=btrials,
+                                    workers=workers, barn_root=barn_root)
         reports["barn"] = write_report(run, baseline="dwa", gallery=0 if quick else 2, barn_root=barn_root)
         s = json.loads((run / "summary.json").read_text())
         barn_result = {"worlds": spec, "trials": btrials, "worse_matrix": s["worse_matrix"]["percent"],
                        "normalised_time": s["normalised_time"],
                        "vs_dwa": {m: s["relative_improvement"][m]["all"] for m in s["relative_improvement"]}}
 
-    result = {"seed": seed, "quick": quick, "learning": record, "course_tables": tables, "barn": barn_result,
+    result = {"seed": seed, "quick": quick, "intervention_rules": dataclasses.asdict(rules), "learning": record,
+              "course_tables": tables, "barn": barn_result,
               "reports": {k: str(v) for k, v in reports.items()}, "seconds": time.perf_counter() - t_start}
     write_json_atomic(out / "appli_experiment.json", clean(result))
     for name, table in tables.items():

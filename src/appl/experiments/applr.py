@@ -14,10 +14,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from appl.eval.policyspec import PolicySpec, fixed_spec
+from appl.eval.policyspec import file_spec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import write_report
-from appl.eval.runner import evaluate
+from appl.eval.runner import evaluate_or_set_aside
 
 
 def run_applr_experiment(out: Path, policy: str | None = None, trials: int = 40, steps: int = 40_000,
@@ -37,10 +37,9 @@ def run_applr_experiment(out: Path, policy: str | None = None, trials: int = 40,
     if quick:
         protocol = dataclasses.replace(protocol, time_limit=20.0)
         worlds, trials = "barn:0,8,1", 1
-    policies = [fixed_spec("default"), PolicySpec("applr", "neural", {"path": str(Path(policy).resolve())},
-                                                  "appl.eval.policyspec")]
-    run = evaluate(policies, protocol, worlds_spec=worlds, trials=trials, workers=workers, out_dir=out / "eval",
-                   barn_root=barn_root)
+    policies = [fixed_spec("default"), file_spec("applr", "neural", policy)]
+    run = evaluate_or_set_aside(out / "eval", policies, protocol, worlds_spec=worlds, trials=trials, workers=workers,
+                                barn_root=barn_root)
     report = write_report(run, baseline="default", gallery=0 if quick else 4, barn_root=barn_root)
     print(f"report: {report}")
     return report
