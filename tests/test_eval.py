@@ -168,6 +168,14 @@ def test_a_changed_policy_file_is_another_policy(tmp_path, capsys):
     assert len(read_rows(run / "rows.csv").rows) == 1 and len(read_rows(tmp_path / "run.old" / "rows.csv").rows) == 1
     saved = json.loads((run / "config.json").read_text())["policies"][0]["data"]
     assert saved["sha256"] == again[0].data["sha256"]
+    # an earlier set-aside run is kept, never replaced; other differences (here the trials) are the caller's
+    weights.write_bytes(b"relearned twice")
+    evaluate_or_set_aside(run, [parse_policy_arg(f"learned=testkind:{weights}")], one, workers=1, progress=False)
+    assert (tmp_path / "run.old" / "rows.csv").exists() and (tmp_path / "run.old.1" / "rows.csv").exists()
+    with pytest.raises(RunMismatchError, match="trials"):
+        evaluate_or_set_aside(run, [parse_policy_arg(f"learned=testkind:{weights}")], one, trials=2, workers=1,
+                              progress=False)
+    assert not (tmp_path / "run.old.2").exists()
     # a file that changes while an evaluation runs is refused when a worker loads it
     copy = tmp_path / "applr.pt"
     shutil.copy(SHIPPED_APPLR, copy)

@@ -148,6 +148,32 @@ def test_type_a_intervention_when_stuck():
         InterventionRules(reset_from="later")
 
 
+def test_stuck_reset_is_lookback_seconds_before_the_stall_and_observations_stop_there():
+    from appl.humans.intervener import InterventionRules, SimulatedIntervener
+    from appl.policies.base import FixedPolicy
+
+    class SlowsDown(FixedPolicy):  # drives at 0.5 m/s for 5 policy steps (5 s), then crawls at 0.2 m/s
+        def __call__(self, obs):
+            self.calls = getattr(self, "calls", 0) + 1
+            return self.space.validate({"max_vel_x": 0.5 if self.calls <= 5 else 0.2}, "raise")
+
+    w = make_course(["open"], seed=0)
+    rules = InterventionRules(type_b=False, stuck_progress=0.8, stuck_seconds=3.0, segment_seconds=2.0,
+                              max_interventions=1)
+    person = SimulatedIntervener(w, rules=rules, seed=0)
+    observed = []
+    segs, _ = person.watch(SlowsDown(), seed=0, config=EpisodeConfig(time_limit=30), observed=observed)
+    assert len(segs) == 1 and segs[0].meta["type"] == "A"
+    meta = segs[0].meta
+    assert meta["t"] > 5.0 + 1.0  # fired after the slow-down, with the stall window reaching back before it
+    assert meta["onset"] == pytest.approx(meta["t"] - rules.stuck_seconds)
+    # the reset is the last recorded tick at or before onset - lookback
+    assert meta["onset"] - rules.lookback - 0.06 < meta["reset_t"] <= meta["onset"] - rules.lookback + 1e-9
+    assert person._progress(*meta["reset_state"][:2]) > 0.5  # the robot had driven before that point
+    # nothing watched from the reset point up to the trigger is kept as fine
+    assert observed and all(not ((o.t >= meta["reset_t"]) & (o.t <= meta["t"])).any() for o in observed)
+
+
 def test_keyboard_driver_records_what_the_keys_say():
     from appl.humans.keyboard import drive_with_keys
 

@@ -349,12 +349,16 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     from appl.eval.protocols import EvalError
+    from appl.eval.runner import TaskError
 
     try:
         return int(args.func(args) or 0)
     except (CliError, WorldError, ParamError, EvalError) as exc:
         print(f"appl {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except TaskError as exc:  # a trial failed in a worker: the message names it (traceback in the worker)
+        print(f"appl {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -93,8 +93,10 @@ def register_policy_kind(kind: str, builder: Builder, parse: ArgParser | None = 
     """Make `kind` available to PolicySpec / build_policy and to the command line as NAME=KIND:ARG.
 
     builder(spec) -> ParameterPolicy runs in the worker; parse(name, arg) -> JSON-able data runs when the command
-    line is read (default: ARG is an existing file, stored as data["path"]). Store what identifies the policy in
-    data (e.g. a file hash) so a resumed run notices a changed policy.
+    line is read (default: ARG is an existing file, stored as data["path"] with its data["sha256"], so a resumed
+    run notices a changed file). Store what identifies the policy in data. The built-in file kinds ("neural",
+    "library") also refuse, when a worker loads them, a file whose sha256 changed; a custom builder may check
+    `file_digest(path) == data["sha256"]` likewise.
     """
     if not kind or not _NAME.match(kind) or kind == "default":
         raise EvalError(f"policy kind {kind!r}: use a short name of letters, digits, '_' or '-' (not 'default')")
@@ -253,16 +255,22 @@ def _file_builder(loader: str) -> Builder:
 
         mod, cls = loader.split(":")
         path, want = spec.data["path"], spec.data.get("sha256")
-        try:
-            if want is not None and file_digest(path) != want:
+
+        def check() -> None:
+            try:
+                changed = want is not None and file_digest(path) != want
+            except OSError as exc:
+                raise EvalError(f"policy {spec.name!r}: cannot read {path} ({exc})") from None
+            if changed:
                 raise EvalError(f"policy {spec.name!r}: {path} changed after the evaluation started (sha256 "
                                 f"differs); evaluate it again in a new --out or with --no-resume")
-        except OSError as exc:
-            raise EvalError(f"policy {spec.name!r}: cannot read {path} ({exc})") from None
+
+        check()
         try:
             pol = getattr(importlib.import_module(mod), cls).load(path)
         except ParamError as exc:
             raise EvalError(str(exc)) from None
+        check()  # and not replaced while it was read
         pol.name = spec.name
         return pol
 

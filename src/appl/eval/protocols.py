@@ -30,7 +30,12 @@ class EvalError(ValueError):
 
 
 class RunMismatchError(EvalError):
-    """The output folder holds rows of a different evaluation (other policies, worlds, trials or protocol)."""
+    """The output folder holds rows of a different evaluation (other policies, worlds, trials or protocol).
+    `differs`: the parts of the run's identity that differ ("protocol", "policies", "worlds", ...)."""
+
+    def __init__(self, message: str, differs: tuple[str, ...] = ()):
+        super().__init__(message)
+        self.differs = tuple(differs)
 
 
 @dataclass(frozen=True)

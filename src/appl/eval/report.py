@@ -158,7 +158,11 @@ def _gallery(cfg: dict[str, Any], rows: list[dict[str, Any]], summary: dict[str,
             for r in mine:
                 by_w.setdefault(r["world_index"], []).append(r["trial_time"])
             order = sorted(by_w, key=lambda w: (-sum(by_w[w]) / len(by_w[w]), w))
-        policy = build_policy(specs[m])
+        try:
+            policy = build_policy(specs[m])
+        except EvalError as exc:  # e.g. a policy file relearned since the run: its rows stand, no gallery
+            notes.append(f"no gallery for {m}: {exc}")
+            continue
         for wi in order[:n]:
             row = max((r for r in mine if r["world_index"] == wi), key=lambda r: (r["trial_time"], -r["trial"]))
             res = run_episode(worlds[wi], policy, int(row["seed"]), ecfg)

@@ -25,7 +25,6 @@ import io
 import json
 import math
 import os
-import shutil
 import socket
 import sys
 import time
@@ -382,16 +381,21 @@ def write_parquet(rows: Sequence[dict[str, Any]], path: Path) -> Path | None:
 
 def evaluate_or_set_aside(out_dir: str | Path, *args: Any, **kwargs: Any) -> Path:
     """`evaluate(..., out_dir=out_dir)` for experiments that relearn their policies: resume when out_dir holds
-    the same evaluation; when it holds another one (e.g. a relearned policy file), move it to out_dir.old
-    (replacing an older one) and evaluate anew, so rows of an outdated policy never mix with new ones."""
+    the same evaluation; when only its policies differ (e.g. a relearned policy file), move it to out_dir.old
+    (out_dir.old.1, ... if taken; nothing is deleted) and evaluate anew, so rows of an outdated policy never mix
+    with new ones. Any other difference (worlds, trials, protocol) is the caller's error and is raised."""
     out = Path(out_dir)
     try:
         return evaluate(*args, out_dir=out, **kwargs)
     except RunMismatchError as exc:
+        if set(exc.differs) != {"policies"}:
+            raise
         old = out.with_name(out.name + ".old")
+        k = 0
+        while old.exists():
+            k += 1
+            old = out.with_name(f"{out.name}.old.{k}")
         print(f"{exc}\nthe experiment's policies changed: moving {out} to {old} and evaluating again")
-        if old.exists():
-            shutil.rmtree(old)
         os.replace(out, old)
         return evaluate(*args, out_dir=out, **kwargs)
 
@@ -476,7 +480,8 @@ def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_sp
             new_id = _identity(config)
             if old_id != new_id:
                 raise RunMismatchError(f"{out} holds a different evaluation ({_differences(old_id, new_id)}); "
-                                       "use a new --out, or --no-resume to discard its rows")
+                                       "use a new --out, or --no-resume to discard its rows",
+                                       tuple(k for k in new_id if old_id.get(k) != new_id[k]))
             rf = read_rows(rows_path)
             if rf.partial_tail:  # a kill cut the last line: drop it so appended rows start on a fresh line
                 os.truncate(rows_path, rf.complete_bytes)

@@ -116,9 +116,13 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
             "segments": [{"type": s.meta.get("type"), "steps": len(s), "region": s.meta.get("region"),
                           "reset_state": s.meta.get("reset_state")} for s in segments]}
     policy.meta = info
-    policy.save(with_c)
-    policy.epsilon_u, policy.path_check = 0.0, False  # without the confidence measure: never the default
+    # without the confidence measure (never the default) first: the reuse test reads `with_c`, so it is
+    # written last and marks a complete pair
+    confidence = policy.epsilon_u, policy.path_check
+    policy.epsilon_u, policy.path_check = 0.0, False
     policy.save(without_c)
+    policy.epsilon_u, policy.path_check = confidence
+    policy.save(with_c)
     return with_c, without_c, info
 
 

@@ -19,8 +19,8 @@ and at the start of the 2 s window of a jerky one. `reset_from="trigger", lookba
 intervention never showed the approach to the problem and the approach was watched as fine.
 
 `watch(..., observed=[])` also records the stretches the person watched without intervening, as "observation"
-segments (the policy's own driving), minus the `quiet_margin()` seconds before each trigger, when the problem
-was already building up.
+segments (the policy's own driving), minus everything from each intervention's reset point on (at least the
+`quiet_margin()` seconds before the trigger), when the problem was already building up.
 """
 
 from __future__ import annotations
@@ -149,8 +149,9 @@ class SimulatedIntervener:
                 watch_rec = SegmentRecorder("observation", meta)
             trigger_state = [float(s.x), float(s.y), float(s.yaw)]  # `s` is the live state, reset below
             seg = self._take_over(sim, kind, reset, seed + len(segments), past=prog)
-            seg.meta.update(onset=onset, trigger_state=trigger_state)
+            seg.meta.update(onset=onset, reset_t=reset[0], trigger_state=trigger_state)
             segments.append(seg)
+            next_policy = sim.t  # the policy is asked again at once, then every policy_period
             history.clear()
             cmds.clear()
             slow_since = None

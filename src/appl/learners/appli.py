@@ -61,7 +61,7 @@ class APPLIConfig:
     nothing teaches it where to be unsure, and a conv net is confident on scans unlike any it saw (ours picked
     the fast open-region set, 0.02 m inflation, in cluttered BARN worlds where the default succeeds and that set
     gets stuck). With `observations` True, the stretches the person watched without intervening (the robot
-    driving itself with the default parameters, minus the seconds before each trigger) are added as samples of
+    driving itself with the default parameters, minus everything from each reset point on) are added as samples of
     no context: the KL term of the EDL loss drives their evidence to zero, so states like them fall back to the
     default context 0, which is what the seed's Eq. 5 means by it. `observation_share` caps their number at
     that multiple of the intervention steps (evenly thinned). False = the authors' training data."""
