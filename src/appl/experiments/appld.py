@@ -38,7 +38,7 @@ from appl.world.world import World
 
 
 def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int = 15, min_seg_len: int | None = None) -> Path:
+                         trials: int | None = None, cma_iters: int = 40, min_seg_len: int | None = None) -> Path:
     """`min_seg_len`: CHAMP's shortest segment in segmentation samples (None = APPLDConfig's)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -156,7 +156,7 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
 
 
 def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int = 15, barn: bool = True,
+                         trials: int | None = None, cma_iters: int = 40, barn: bool = True,
                          barn_worlds: str | None = None, barn_trials: int | None = None,
                          barn_root=None, confident_share: float | None = None,
                          reset_from: str = "onset") -> dict[str, Path]:
