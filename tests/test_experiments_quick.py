@@ -65,3 +65,9 @@ def test_appli_experiment_rejects_a_confident_share_outside_0_1(tmp_path, capsys
     assert main(["experiment", "appli", "--quick", "--confident-share", "1.5", "--out", str(tmp_path)]) == 2
     assert "--confident-share: confident_share must be in [0, 1] (got 1.5)" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # rejected before any work
+
+
+def test_experiment_refuses_a_cma_budget_below_one_generation(tmp_path, capsys):
+    assert main(["experiment", "appld", "--cma-iters", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--cma-iters 0: give at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # refused before any work

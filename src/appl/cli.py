@@ -161,6 +161,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     args.out = args.out or f"runs/experiment-{args.name}"
+    if args.cma_iters is not None and args.cma_iters < 1:
+        raise CliError(f"--cma-iters {args.cma_iters}: give at least 1 CMA-ES generation per context (default 40)")
     if args.name == "appli":
         from appl.experiments.appli import run_appli_experiment
         from appl.learners.appli import APPLIConfig
@@ -321,9 +323,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="appli: BARN worlds of the 7-variant study (default barn:all, as the seed)")
     x.add_argument("--barn-trials", type=int, default=None, metavar="N",
                    help="appli: trials per BARN world (default 12, as the seed)")
-    x.add_argument("--cma-iters", type=int, default=40, metavar="N",
-                   help="appld/appli: CMA-ES generations per context (default 40, popsize 12; the authors: up "
-                        "to 800)")
+    x.add_argument("--cma-iters", type=int, default=None, metavar="N",
+                   help="appld/appli: CMA-ES generations per context (default 40, bc.EXPERIMENT_CMA_ITERS; "
+                        "popsize 12; the authors: up to 800)")
     x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
                    help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
     x.add_argument("--confident-share", type=float, default=None, metavar="F",

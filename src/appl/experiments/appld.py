@@ -29,7 +29,7 @@ from appl.eval.stats import clean, policy_times, welch
 from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
-from appl.learners.bc import CMAConfig, clone_parameters
+from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig, clone_parameters
 from appl.meta import write_json_atomic
 from appl.nav.params import APPL_SPACE
 from appl.policies.library import ParameterLibraryPolicy
@@ -38,10 +38,13 @@ from appl.world.world import World
 
 
 def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int = 40, min_seg_len: int | None = None) -> Path:
-    """`min_seg_len`: CHAMP's shortest segment in segmentation samples (None = APPLDConfig's)."""
+                         trials: int | None = None, cma_iters: int | None = None,
+                         min_seg_len: int | None = None) -> Path:
+    """`min_seg_len`: CHAMP's shortest segment in segmentation samples (None = APPLDConfig's).
+    `cma_iters`: CMA-ES generations per context (None = bc.EXPERIMENT_CMA_ITERS)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    cma_iters = EXPERIMENT_CMA_ITERS if cma_iters is None else cma_iters
     world = make_course(["open", "corridor"], seed=seed) if quick else load_course("appld", seed=seed)
     course_spec = "course:open+corridor" if quick else "course:appld"
     traits = HumanTraits()

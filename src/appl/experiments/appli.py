@@ -45,7 +45,7 @@ from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
 from appl.learners.appli import APPLIConfig, bc_key, learn_appli
-from appl.learners.bc import CMAConfig
+from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig
 from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
 from appl.policies.library import ParameterLibraryPolicy
@@ -156,15 +156,17 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
 
 
 def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int = 40, barn: bool = True,
+                         trials: int | None = None, cma_iters: int | None = None, barn: bool = True,
                          barn_worlds: str | None = None, barn_trials: int | None = None,
                          barn_root=None, confident_share: float | None = None,
                          reset_from: str = "onset") -> dict[str, Path]:
-    """`confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs).
+    """`cma_iters`: CMA-ES generations per context (None = bc.EXPERIMENT_CMA_ITERS).
+    `confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs).
     `reset_from`: where the simulated intervener puts the robot back (InterventionRules.reset_from; "trigger"
     is the earlier rule, 3 s before the trigger)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    cma_iters = EXPERIMENT_CMA_ITERS if cma_iters is None else cma_iters
     t_start = time.perf_counter()
     train_kinds = ["open", "corridor", "gap"] if quick else COURSES["appli-train"]
     unseen_kinds = ["gap", "open", "corridor"] if quick else COURSES["appli-unseen"]

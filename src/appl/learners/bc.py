@@ -73,6 +73,10 @@ def bc_loss(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SPACE, h: 
     return float(np.mean(h[0] * err[:, 0] ** 2 + h[1] * err[:, 1] ** 2))
 
 
+# generations per context in the experiments (`appl experiment ... --cma-iters`), see the module docstring
+EXPERIMENT_CMA_ITERS = 40
+
+
 @dataclass
 class CMAConfig:
     popsize: int = 12
