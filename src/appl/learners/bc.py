@@ -14,7 +14,7 @@ and population 12 (Part B 2.5); candidates of a generation are evaluated in para
 (backend "local", `workers` processes) or Ray tasks (backend "ray", on `ray_address` or a local Ray), the segment
 put once in Ray's object store. The authors ran up to 800 generations (Part B 2.5); our experiments default to
 40 (`appl experiment ... --cma-iters`): APPLI's interventions learn in 8 to 10 minutes on two cores (APPLD's
-course demonstration, 8 contexts: estimated 11 minutes, not yet measured alone). The loss is rugged in
+course demonstration, 8 contexts: 675 s). The loss is rugged in
 inflation_radius (a footprint either fits a recorded gap or not); with 15 generations APPLI's sets were measurably
 worse (docs/appld_appli_experiments.md).
 """
