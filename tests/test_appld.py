@@ -11,7 +11,7 @@ from appl.humans.teleop import SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
 from appl.learners.bc import CMAConfig
 from appl.learners.champ import ChampParams
-from appl.nav.params import APPL_SPACE, ROS_JACKAL_SPACE, ParamError
+from appl.nav.params import APPL_SPACE, APPLD_BC_SPACE, ROS_JACKAL_SPACE, ParamError
 from appl.policies.library import ParameterLibraryPolicy
 from appl.world.courses import make_course
 
@@ -35,18 +35,20 @@ def test_appld_finds_contexts_and_builds_a_deployable_policy(learned):
     res = run_episode(w, policy, seed=1, config=EpisodeConfig(time_limit=60))
     assert res.outcome in ("success", "timeout", "collision") and len(set(policy.contexts)) >= 1
     th = res.log["theta"]
-    assert np.all(th >= APPL_SPACE.low) and np.all(th <= APPL_SPACE.high)
+    assert policy.space is APPLD_BC_SPACE  # the authors' BC box (APPLDConfig.bc_space) is the library's space
+    assert np.all(th >= APPLD_BC_SPACE.low) and np.all(th <= APPLD_BC_SPACE.high)
 
 
 def test_library_policy_file_round_trip(learned, tmp_path):
     _, seg, policy, _ = learned
     path = policy.save(tmp_path / "appld.pt")
-    back = ParameterLibraryPolicy.load(path, APPL_SPACE)
+    back = ParameterLibraryPolicy.load(path, APPLD_BC_SPACE)
     assert torch.load(path, weights_only=False)["classifier"]["arch"] == "mlp-std"  # the default: standardised
     assert back.library.keys() == policy.library.keys()
     assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, len(seg), 25))
-    with pytest.raises(ParamError, match="made for parameter space"):
-        ParameterLibraryPolicy.load(path, ROS_JACKAL_SPACE)
+    for other in (APPL_SPACE, ROS_JACKAL_SPACE):  # same names, other bounds; other names
+        with pytest.raises(ParamError, match="made for parameter space"):
+            ParameterLibraryPolicy.load(path, other)
 
 
 def test_sub_segment_reindexes_plans(learned):
@@ -105,6 +107,14 @@ def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
     b.kind, b.meta["type"] = "intervention", "A"
     _, info4 = learn_appli([b], APPLIConfig(cma=cma, classifier_epochs=2), log=msgs.append, cloned=cloned)
     assert info4["bc_key"] != info["bc_key"]
+    # another search box (APPLR's ranges): cloned again, and the library declares that box
+    msgs.clear()
+    other, info6 = learn_appli([a], APPLIConfig(cma=cma, classifier_epochs=1, bc_space="appl8"), log=msgs.append,
+                               cloned=cloned)
+    assert not any("reusing" in m for m in msgs) and info6["bc_key"] != info["bc_key"]
+    assert first.space is APPLD_BC_SPACE and other.space is APPL_SPACE
+    with pytest.raises(ValueError, match="unknown parameter space 'appl9'.*appld8"):
+        learn_appli([a], APPLIConfig(cma=cma, bc_space="appl9"), **quiet)
     with pytest.raises(ValueError, match="translation"):
         learn_appli([a], APPLIConfig(cma=cma, translation=-0.1), **quiet)
     with pytest.raises(ValueError, match="confident_share"):
@@ -146,6 +156,6 @@ def test_classifier_is_seeded_and_raw_input_option_round_trips(learned, tmp_path
         assert torch.equal(torch.get_rng_state(), state)  # and the caller's torch RNG is left as it was
         nets.append(policy.net)
     assert all(torch.equal(a, b) for a, b in zip(nets[0].state_dict().values(), nets[1].state_dict().values()))
-    back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPL_SPACE)
+    back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPLD_BC_SPACE)
     assert torch.load(tmp_path / "raw.pt", weights_only=False)["classifier"]["arch"] == "mlp"
     assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, 200, 25))

@@ -177,14 +177,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                              trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,
                              barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn,
                              cma_iters=args.cma_iters, confident_share=args.confident_share,
-                             reset_from=args.reset_from)
+                             reset_from=args.reset_from, bc_space=args.bc_space)
         return 0
     if args.name == "appld":
         from appl.experiments.appld import run_appld_experiment
 
         run_appld_experiment(Path(args.out), quick=args.quick, workers=args.workers,
                              trials=args.trials if args.trials != 40 else None, cma_iters=args.cma_iters,
-                             min_seg_len=args.min_seg_len)
+                             min_seg_len=args.min_seg_len, bc_space=args.bc_space)
         return 0
     from appl.experiments.applr import run_applr_experiment
 
@@ -326,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--cma-iters", type=int, default=None, metavar="N",
                    help="appld/appli: CMA-ES generations per context (default 40, bc.EXPERIMENT_CMA_ITERS; "
                         "popsize 12; the authors: up to 800)")
+    x.add_argument("--bc-space", choices=("appld8", "appl8"), default=None,
+                   help="appld/appli: the parameter box behaviour cloning searches (default appld8, the authors' "
+                        "BC bounds; appl8 = APPLR's ranges, our runs before 2026-12-16)")
     x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
                    help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
     x.add_argument("--confident-share", type=float, default=None, metavar="F",

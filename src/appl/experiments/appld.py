@@ -31,7 +31,7 @@ from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
 from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig, clone_parameters
 from appl.meta import write_json_atomic
-from appl.nav.params import APPL_SPACE
+from appl.nav.params import bc_space as bc_space_of
 from appl.policies.library import ParameterLibraryPolicy
 from appl.world.courses import load_course, make_course, time_in_regions
 from appl.world.world import World
@@ -39,8 +39,9 @@ from appl.world.world import World
 
 def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
                          trials: int | None = None, cma_iters: int | None = None,
-                         min_seg_len: int | None = None) -> Path:
+                         min_seg_len: int | None = None, bc_space: str | None = None) -> Path:
     """`min_seg_len`: CHAMP's shortest segment in segmentation samples (None = APPLDConfig's).
+    `bc_space`: APPLDConfig.bc_space, the box behaviour cloning searches (None = its default, the authors').
     `cma_iters`: CMA-ES generations per context (None = bc.EXPERIMENT_CMA_ITERS)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,6 +56,9 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed) if quick else \
         CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
     appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100, seed=seed)
+    if bc_space is not None:
+        appld_cfg.bc_space = bc_space
+    space = bc_space_of(appld_cfg.bc_space)  # an unknown name fails here, before any learning
     if min_seg_len is not None:
         appld_cfg.champ = dataclasses.replace(appld_cfg.champ, min_seg_len=min_seg_len)
     # learned artefacts are reused when the experiment is run again with the same settings (delete them to
@@ -70,17 +74,17 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         policy.save(policy_path)
     nc = json.loads(nc_path.read_text()) if nc_path.exists() else None
     budget = appld_cfg.settings()["cma"]
-    if nc is not None and nc.get("cma", budget) == budget:
+    if nc is not None and nc.get("cma", budget) == budget and nc.get("space", "appl8") == space.name:
         theta_all, loss_all = np.array(nc["theta"]), nc["loss"]
     else:
         t0 = time.perf_counter()
-        theta_all, loss_all, _ = clone_parameters(demo, APPL_SPACE, cma)
-        write_json_atomic(nc_path, {"theta": theta_all.tolist(), "loss": loss_all, "cma": budget,
+        theta_all, loss_all, _ = clone_parameters(demo, space, cma)
+        write_json_atomic(nc_path, {"theta": theta_all.tolist(), "loss": loss_all, "cma": budget, "space": space.name,
                                     "seconds": time.perf_counter() - t0})
     protocol = get_protocol("physical-course")
     n_trials = trials or (2 if quick else protocol.trials)
     protocol = dataclasses.replace(protocol, seed=seed)
-    specs = [fixed_spec("default"), fixed_spec("no-context", theta_all),
+    specs = [fixed_spec("default"), fixed_spec("no-context", theta_all, space),
              file_spec("appld", "library", policy_path)]
     run = evaluate_or_set_aside(out / "eval", specs, protocol, worlds_spec=course_spec, trials=n_trials,
                                 workers=workers)

@@ -94,7 +94,8 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     with_c, without_c = out / f"appli_{slug}.pt", out / f"appli_{slug}_noconf.pt"
     cloned = None
     # what the library was learned from: the segments with the BC budget, and the observed stretches
-    data_key = [bc_key(segments, cfg.cma, cfg.h), bc_key(list(observations or []), cfg.cma, cfg.h)]
+    data_key = [bc_key(segments, cfg.cma, cfg.h, cfg.bc_space),
+                bc_key(list(observations or []), cfg.cma, cfg.h, cfg.bc_space)]
     if with_c.exists() and without_c.exists():
         old = ParameterLibraryPolicy.load(with_c)
         meta = old.meta
@@ -159,8 +160,9 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
                          trials: int | None = None, cma_iters: int | None = None, barn: bool = True,
                          barn_worlds: str | None = None, barn_trials: int | None = None,
                          barn_root=None, confident_share: float | None = None,
-                         reset_from: str = "onset") -> dict[str, Path]:
+                         reset_from: str = "onset", bc_space: str | None = None) -> dict[str, Path]:
     """`cma_iters`: CMA-ES generations per context (None = bc.EXPERIMENT_CMA_ITERS).
+    `bc_space`: APPLIConfig.bc_space, the box behaviour cloning searches (None = its default, the authors').
     `confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs).
     `reset_from`: where the simulated intervener puts the robot back (InterventionRules.reset_from; "trigger"
     is the earlier rule, 3 s before the trigger)."""
@@ -178,6 +180,8 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
                        seed=seed)
     if confident_share is not None:
         acfg.confident_share = confident_share
+    if bc_space is not None:
+        acfg.bc_space = bc_space
     acfg.check()  # before the interventions and any learning
     rules = InterventionRules(max_interventions=3 if quick else 10, reset_from=reset_from,
                               lookback=3.0 if reset_from == "trigger" else InterventionRules.lookback)

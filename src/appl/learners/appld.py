@@ -23,7 +23,7 @@ from appl.datasets.interaction import Segment, sub_segment
 from appl.learners.bc import CMAConfig, clone_parameters
 from appl.learners.champ import ChampParams, champ, segment_ruptures
 from appl.learners.context import appld_features, appld_mlp, seeded, train_classifier
-from appl.nav.params import APPL_SPACE, ParamSpace
+from appl.nav.params import bc_space
 from appl.policies.library import ParameterLibraryPolicy
 
 
@@ -41,6 +41,9 @@ class APPLDConfig:
     classifier_epochs: int = 100
     window: int = 3  # mode filter p (the paper leaves it open; ours)
     h: tuple[float, float] = (1.0, 1.0)
+    # the parameter box CMA-ES searches and the library declares: "appld8", the authors' BC bounds (Part B 2.5),
+    # or "appl8", APPLR's ranges (what our runs before 2026-12-16 used)
+    bc_space: str = "appld8"
     # Deviation (named): the authors feed the raw 0.1-30 m ranges to the MLP. With inputs that large, the 10 ReLU
     # units can all die early in training and the classifier predicts the majority context everywhere: 2 of 48
     # trainings on 8 demonstrations of course:open+corridor (30 epochs), and CI's first failure. Standardising
@@ -65,9 +68,9 @@ def segmentation_signal(seg: Segment, downsample: int) -> np.ndarray:
     return (f - f.mean(axis=0)) / (f.std(axis=0) + 1e-9)
 
 
-def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, space: ParamSpace = APPL_SPACE, log=print
-                ) -> tuple[ParameterLibraryPolicy, dict]:
+def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, log=print) -> tuple[ParameterLibraryPolicy, dict]:
     cfg = cfg or APPLDConfig()
+    space = bc_space(cfg.bc_space)
     t0 = time.perf_counter()
     sig = segmentation_signal(demo, cfg.downsample)
     if cfg.segmenter == "champ":

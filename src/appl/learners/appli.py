@@ -29,7 +29,7 @@ from appl.learners.context import (
     train_classifier,
     translate_scans,
 )
-from appl.nav.params import APPL_SPACE, ParamSpace
+from appl.nav.params import bc_space
 from appl.policies.library import ParameterLibraryPolicy
 
 
@@ -45,7 +45,9 @@ class APPLIConfig:
     from a sensor moved by up to +-translation metres along each axis (one view drawn per sample and batch;
     view 0 is the recorded scan). path_check: context 0
     also when the global path turns pi/3 or more away within its first metre (their validity test).
-    window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). use_confidence: False = the seed's
+    window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). bc_space: the parameter box the cloning
+    searches and the library declares: "appld8", the authors' BC bounds (Part B 2.5; APPLI's cloning is APPLD's),
+    or "appl8", APPLR's ranges (our runs before 2026-12-16). use_confidence: False = the seed's
     ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations.
 
     Deviation (named): confident_share, classifier_max_factor. After the authors' `classifier_epochs`, training
@@ -83,6 +85,7 @@ class APPLIConfig:
     path_check: bool = True
     window: int = 3
     h: tuple[float, float] = (1.0, 1.0)
+    bc_space: str = "appld8"
     use_confidence: bool = True
     seed: int = 0
     observations: bool = True
@@ -94,6 +97,7 @@ class APPLIConfig:
 
     def check(self) -> None:
         """Raise ValueError naming the first setting out of its range (before any learning starts)."""
+        bc_space(self.bc_space)
         if self.crop_shift < 0:
             raise ValueError(f"crop_shift must be >= 0 degrees (got {self.crop_shift})")
         if self.translation < 0 or self.translation_views < 0:
@@ -117,20 +121,20 @@ def thin_observations(observations: list[Segment], n_max: int) -> np.ndarray:
     return scans[np.linspace(0, len(scans) - 1, min(len(scans), n_max)).round().astype(int)]
 
 
-def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float]) -> str:
+def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float], space: str = "appld8") -> str:
     """A digest of what the cloned parameter sets depend on: the segments (every array and the navigation
-    bounds of the replay), the CMA-ES budget and seed, and H. Equal keys give the same sets."""
+    bounds of the replay), the CMA-ES budget and seed, H and the search box. Equal keys give the same sets."""
     digest = hashlib.sha256()
     for seg in segments:
         for name in ARRAYS:
             digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
         digest.update(json.dumps(seg.meta.get("nav_bounds")).encode())
-    digest.update(json.dumps({**cma.budget(), "h": [float(v) for v in h]}).encode())
+    digest.update(json.dumps({**cma.budget(), "h": [float(v) for v in h], "space": space}).encode())
     return digest.hexdigest()
 
 
-def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, space: ParamSpace = APPL_SPACE,
-                log=print, observations: list[Segment] | None = None,
+def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, log=print,
+                observations: list[Segment] | None = None,
                 cloned: dict | None = None) -> tuple[ParameterLibraryPolicy, dict]:
     """Alg. 3. `observations`: watched stretches without intervention, used when cfg.observations is set.
     `cloned`: the "info" of an earlier run whose "bc_key" matches (`bc_key`), together with its "library"
@@ -139,8 +143,9 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, sp
     if not interventions:
         raise ValueError("APPLI needs at least one intervention segment")
     cfg.check()
+    space = bc_space(cfg.bc_space)
     t0 = time.perf_counter()
-    key = bc_key(interventions, cfg.cma, cfg.h)
+    key = bc_key(interventions, cfg.cma, cfg.h, cfg.bc_space)
     if cloned is not None and cloned.get("bc_key") == key:
         library = {k: space.validate(np.asarray(cloned["library"][k]), "raise")
                    for k in range(1, len(interventions) + 1)}

@@ -194,6 +194,25 @@ APPL_SPACE = ParamSpace(
     name="appl8",
 )
 
+#: The behaviour-cloning search box of the authors' APPLD code (run.py, appl_reference Part B 2.5), also used
+#: for APPLI's per-intervention cloning: the same 8 parameters with their LOWER / UPPER bounds. It is narrower
+#: than APPLR's ranges in the three cost scales (at most 1) and max_vel_theta (0.7 to 2.2), wider at the low end
+#: (0 for the scales and inflation_radius, 3 samples). Libraries learned in it declare it as their space, so
+#: their outputs are clipped to it.
+APPLD_BC_SPACE = ParamSpace(
+    (
+        Param("max_vel_x", 0.2, 2.0, 0.5),
+        Param("max_vel_theta", 0.7, 2.2, 1.57),
+        Param("vx_samples", 3, 20, 6, integer=True),
+        Param("vtheta_samples", 3, 60, 20, integer=True),
+        Param("occdist_scale", 0.0, 1.0, 0.1),
+        Param("pdist_scale", 0.0, 1.0, 0.75, ros_name="path_distance_bias"),
+        Param("gdist_scale", 0.0, 1.0, 1.0, ros_name="goal_distance_bias"),
+        Param("inflation_radius", 0.0, 0.5, 0.3, ros_namespace="inflater_layer"),
+    ),
+    name="appld8",
+)
+
 #: The 7-parameter space of ros_jackal / the BARN-Challenge APPLR (no occdist_scale), offered as an option.
 ROS_JACKAL_SPACE = ParamSpace(
     (
@@ -208,7 +227,14 @@ ROS_JACKAL_SPACE = ParamSpace(
     name="ros_jackal7",
 )
 
-SPACES = {APPL_SPACE.name: APPL_SPACE, ROS_JACKAL_SPACE.name: ROS_JACKAL_SPACE}
+SPACES = {APPL_SPACE.name: APPL_SPACE, APPLD_BC_SPACE.name: APPLD_BC_SPACE, ROS_JACKAL_SPACE.name: ROS_JACKAL_SPACE}
+
+
+def bc_space(name: str) -> ParamSpace:
+    """The parameter space called `name` (APPLDConfig / APPLIConfig.bc_space), with an error naming the choices."""
+    if name not in SPACES:
+        raise ParamError(f"unknown parameter space {name!r} for behaviour cloning; known: {', '.join(SPACES)}")
+    return SPACES[name]
 
 
 def load_param_file(path: str, space: ParamSpace = APPL_SPACE) -> np.ndarray:
