@@ -1,5 +1,7 @@
 """APPLD end to end on a short two-region demonstration, and the library policy file."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -159,3 +161,16 @@ def test_classifier_is_seeded_and_raw_input_option_round_trips(learned, tmp_path
     back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPLD_BC_SPACE)
     assert torch.load(tmp_path / "raw.pt", weights_only=False)["classifier"]["arch"] == "mlp"
     assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, 200, 25))
+
+
+def test_run_command_reports_the_library_context_shares(learned, tmp_path, capsys):
+    from appl.cli import main
+
+    _, _, policy, _ = learned
+    path = policy.save(tmp_path / "appld.pt")
+    assert main(["run", "gen:seed=1", "--policy", f"appld=library:{path}", "--time-limit", "5", "--seed", "2",
+                 "--out", str(tmp_path / "run")]) == 0
+    assert "contexts (share of the parameter decisions; 0 = default)" in capsys.readouterr().out
+    shares = json.loads((tmp_path / "run" / "gen_1_seed2.json").read_text())["context_shares"]
+    assert shares and sum(shares.values()) == pytest.approx(1.0, abs=1e-3)
+    assert set(shares) <= {str(k) for k in policy.library}

@@ -107,13 +107,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     buf = io.BytesIO()
     np.savez_compressed(buf, **res.log)
     write_bytes_atomic(out / f"{name}_seed{args.seed}_log.npz", buf.getvalue())
+    # a parameter library: which context drove how much of the trial (0 = the default set)
+    chosen = list(getattr(policy, "contexts", None) or [])
+    shares = {str(c): round(chosen.count(c) / len(chosen), 4) for c in sorted(set(chosen))} if chosen else None
     write_json_atomic(out / f"{name}_seed{args.seed}.json",
                       {"result": res.summary(), "recoveries": res.recovery_log,
                        "params": space.as_dict(theta) if not args.policy else args.policy,
+                       **({"context_shares": shares} if shares else {}),
                        **run_record(cfg, {"seed": args.seed})})
     s = res.summary()
     print(f"{world.name}: {s['outcome']} in {s['time']:.2f} s, path {s['path_length']:.2f} m, "
           f"{s['recoveries']} recoveries, wall {s['wall_time']:.2f} s")
+    if shares:
+        print("contexts (share of the parameter decisions; 0 = default): "
+              + ", ".join(f"{c}: {100 * v:.0f}%" for c, v in shares.items()))
     print(f"picture: {png}")
     return 0
 
