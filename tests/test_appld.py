@@ -174,3 +174,17 @@ def test_run_command_reports_the_library_context_shares(learned, tmp_path, capsy
     shares = json.loads((tmp_path / "run" / "gen_1_seed2.json").read_text())["context_shares"]
     assert shares and sum(shares.values()) == pytest.approx(1.0, abs=1e-3)
     assert set(shares) <= {str(k) for k in policy.library}
+
+
+def test_context_shares_tool_runs_the_evaluation_trials(learned, tmp_path, capsys):
+    from appl.eval.context_shares import context_shares, main
+
+    _, _, policy, _ = learned
+    path = str(policy.save(tmp_path / "appld.pt"))
+    lines: list[str] = []
+    shares = context_shares(path, "gen:seed=1", "barn-challenge", trials=1, log=lines.append)
+    assert len(lines) == 1 and lines[0].startswith("gen:1: ")
+    assert shares and sum(shares.values()) == pytest.approx(1.0) and set(shares) <= {str(k) for k in policy.library}
+    assert main([path, "gen:seed=1", "--trials", "0"]) == 2
+    assert main([str(tmp_path / "missing.pt"), "gen:seed=1"]) == 2
+    assert "not found" in capsys.readouterr().err
