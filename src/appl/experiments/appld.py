@@ -65,7 +65,9 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     # learn anew); the no-context set depends only on the demonstration and the CMA-ES budget
     policy_path, nc_path = out / "appld.pt", out / "no_context.json"
     info = ParameterLibraryPolicy.load(policy_path).meta if policy_path.exists() else None
-    if info is not None and info.get("config") == appld_cfg.settings():
+    # libraries saved before bc_space was a setting were all cloned in APPLR's box
+    saved = None if info is None else {"bc_space": "appl8", **(info.get("config") or {})}
+    if saved is not None and saved == appld_cfg.settings():
         print(f"APPLD: reusing {policy_path}")
     else:
         if info is not None:

@@ -99,7 +99,9 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     if with_c.exists() and without_c.exists():
         old = ParameterLibraryPolicy.load(with_c)
         meta = old.meta
-        same_settings = json.loads(json.dumps(meta.get("config"))) == json.loads(json.dumps(cfg.settings()))
+        # libraries saved before bc_space was a setting were all cloned in APPLR's box
+        saved = {"bc_space": "appl8", **json.loads(json.dumps(meta.get("config") or {}))}
+        same_settings = saved == json.loads(json.dumps(cfg.settings()))
         if same_settings and meta.get("data_key") == data_key:
             print(f"APPLI ({label}): reusing {with_c}")
             return with_c, without_c, meta

@@ -129,7 +129,10 @@ def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float], spac
         for name in ARRAYS:
             digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
         digest.update(json.dumps(seg.meta.get("nav_bounds")).encode())
-    digest.update(json.dumps({**cma.budget(), "h": [float(v) for v in h], "space": space}).encode())
+    budget = {**cma.budget(), "h": [float(v) for v in h]}
+    if space != "appl8":  # the box of every run before it was a setting: their keys stay valid for it alone
+        budget["space"] = space
+    digest.update(json.dumps(budget).encode())
     return digest.hexdigest()
 
 
