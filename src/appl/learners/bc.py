@@ -11,7 +11,8 @@ most `stale` seconds old, else zero (the authors' 0.25 s rule). H = diag(h_v, h_
 
 The minimisation is CMA-ES (pycma), bounded, in the authors' normalised box [0, 10]^d with x0 = 5, sigma0 = 2
 and population 12 (Part B 2.5), mapped linearly onto the bounds of the given parameter space: APPLD and APPLI
-pass their `bc_space`, by default the authors' bounds (`appld8`); candidates of a generation are evaluated in parallel: a local process pool
+pass their `bc_space`, by default the authors' bounds (`appld8`); candidates of a generation are evaluated in
+parallel: a local process pool
 (backend "local", `workers` processes) or Ray tasks (backend "ray", on `ray_address` or a local Ray), the segment
 put once in Ray's object store. The authors ran up to 800 generations (Part B 2.5); our experiments default to
 40 (`appl experiment ... --cma-iters`): APPLI's interventions learn in 8 to 10 minutes on two cores (APPLD's
