@@ -115,6 +115,11 @@ def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
                                cloned=cloned)
     assert not any("reusing" in m for m in msgs) and info6["bc_key"] != info["bc_key"]
     assert first.space is APPLD_BC_SPACE and other.space is APPL_SPACE
+    from appl.learners.bc import saved_settings
+
+    # a library saved before the box was a setting was cloned in APPLR's box, and is compared as such
+    assert saved_settings({"seed": 0}) == {"bc_space": "appl8", "seed": 0}
+    assert saved_settings(info6["config"]) == info6["config"] and info6["config"]["bc_space"] == "appl8"
     with pytest.raises(ValueError, match="unknown parameter space 'appl9'.*appld8"):
         learn_appli([a], APPLIConfig(cma=cma, bc_space="appl9"), **quiet)
     with pytest.raises(ValueError, match="translation"):

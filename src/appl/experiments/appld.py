@@ -29,7 +29,7 @@ from appl.eval.stats import clean, policy_times, welch
 from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
-from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig, clone_parameters
+from appl.learners.bc import EXPERIMENT_CMA_ITERS, LEGACY_BC_SPACE, CMAConfig, clone_parameters, saved_settings
 from appl.meta import write_json_atomic
 from appl.nav.params import bc_space as bc_space_of
 from appl.policies.library import ParameterLibraryPolicy
@@ -65,9 +65,7 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     # learn anew); the no-context set depends only on the demonstration and the CMA-ES budget
     policy_path, nc_path = out / "appld.pt", out / "no_context.json"
     info = ParameterLibraryPolicy.load(policy_path).meta if policy_path.exists() else None
-    # libraries saved before bc_space was a setting were all cloned in APPLR's box
-    saved = None if info is None else {"bc_space": "appl8", **(info.get("config") or {})}
-    if saved is not None and saved == appld_cfg.settings():
+    if info is not None and saved_settings(info.get("config")) == appld_cfg.settings():
         print(f"APPLD: reusing {policy_path}")
     else:
         if info is not None:
@@ -76,7 +74,7 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         policy.save(policy_path)
     nc = json.loads(nc_path.read_text()) if nc_path.exists() else None
     budget = appld_cfg.settings()["cma"]
-    if nc is not None and nc.get("cma", budget) == budget and nc.get("space", "appl8") == space.name:
+    if nc is not None and nc.get("cma", budget) == budget and nc.get("space", LEGACY_BC_SPACE) == space.name:
         theta_all, loss_all = np.array(nc["theta"]), nc["loss"]
     else:
         t0 = time.perf_counter()

@@ -45,7 +45,7 @@ from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
 from appl.learners.appli import APPLIConfig, bc_key, learn_appli
-from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig
+from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig, saved_settings
 from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
 from appl.policies.library import ParameterLibraryPolicy
@@ -99,9 +99,8 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     if with_c.exists() and without_c.exists():
         old = ParameterLibraryPolicy.load(with_c)
         meta = old.meta
-        # libraries saved before bc_space was a setting were all cloned in APPLR's box
-        saved = {"bc_space": "appl8", **json.loads(json.dumps(meta.get("config") or {}))}
-        same_settings = saved == json.loads(json.dumps(cfg.settings()))
+        same_settings = (saved_settings(json.loads(json.dumps(meta.get("config"))))
+                         == json.loads(json.dumps(cfg.settings())))
         if same_settings and meta.get("data_key") == data_key:
             print(f"APPLI ({label}): reusing {with_c}")
             return with_c, without_c, meta

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from appl.datasets.interaction import ARRAYS, Segment
-from appl.learners.bc import CMAConfig, clone_parameters
+from appl.learners.bc import LEGACY_BC_SPACE, CMAConfig, clone_parameters
 from appl.learners.context import (
     APPLI_BEAMS,
     ConvScanNet,
@@ -130,7 +130,7 @@ def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float], spac
             digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
         digest.update(json.dumps(seg.meta.get("nav_bounds")).encode())
     budget = {**cma.budget(), "h": [float(v) for v in h]}
-    if space != "appl8":  # the box of every run before it was a setting: their keys stay valid for it alone
+    if space != LEGACY_BC_SPACE:  # keys made before the box was a setting stay valid for their box alone
         budget["space"] = space
     digest.update(json.dumps(budget).encode())
     return digest.hexdigest()

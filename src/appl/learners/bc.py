@@ -78,6 +78,15 @@ def bc_loss(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SPACE, h: 
 # generations per context in the experiments (`appl experiment ... --cma-iters`), see the module docstring
 EXPERIMENT_CMA_ITERS = 40
 
+# the box every library was cloned in before the box was a setting (APPLR's ranges): saved settings without
+# "bc_space" mean it
+LEGACY_BC_SPACE = "appl8"
+
+
+def saved_settings(config: dict | None) -> dict:
+    """The settings a saved APPLD / APPLI library records, with the box it was cloned in made explicit."""
+    return {"bc_space": LEGACY_BC_SPACE, **(config or {})}
+
 
 @dataclass
 class CMAConfig:
