@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from appl.datasets.interaction import Segment, sub_segment
-from appl.learners.bc import CMAConfig, clone_parameters
+from appl.learners.bc import DEFAULT_BC_SPACE, CMAConfig, clone_parameters
 from appl.learners.champ import ChampParams, champ, segment_ruptures
 from appl.learners.context import appld_features, appld_mlp, seeded, train_classifier
 from appl.nav.params import bc_space
@@ -43,7 +43,7 @@ class APPLDConfig:
     h: tuple[float, float] = (1.0, 1.0)
     # the parameter box CMA-ES searches and the library declares: "appld8", the authors' BC bounds (Part B 2.5),
     # or "appl8", APPLR's ranges (what our runs before 2026-12-16 used)
-    bc_space: str = "appld8"
+    bc_space: str = DEFAULT_BC_SPACE
     # Deviation (named): the authors feed the raw 0.1-30 m ranges to the MLP. With inputs that large, the 10 ReLU
     # units can all die early in training and the classifier predicts the majority context everywhere: 2 of 48
     # trainings on 8 demonstrations of course:open+corridor (30 epochs), and CI's first failure. Standardising

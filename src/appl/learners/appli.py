@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from appl.datasets.interaction import ARRAYS, Segment
-from appl.learners.bc import LEGACY_BC_SPACE, CMAConfig, clone_parameters
+from appl.learners.bc import DEFAULT_BC_SPACE, LEGACY_BC_SPACE, CMAConfig, clone_parameters
 from appl.learners.context import (
     APPLI_BEAMS,
     ConvScanNet,
@@ -85,7 +85,7 @@ class APPLIConfig:
     path_check: bool = True
     window: int = 3
     h: tuple[float, float] = (1.0, 1.0)
-    bc_space: str = "appld8"
+    bc_space: str = DEFAULT_BC_SPACE
     use_confidence: bool = True
     seed: int = 0
     observations: bool = True
@@ -121,7 +121,7 @@ def thin_observations(observations: list[Segment], n_max: int) -> np.ndarray:
     return scans[np.linspace(0, len(scans) - 1, min(len(scans), n_max)).round().astype(int)]
 
 
-def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float], space: str = "appld8") -> str:
+def bc_key(segments: list[Segment], cma: CMAConfig, h: tuple[float, float], space: str) -> str:
     """A digest of what the cloned parameter sets depend on: the segments (every array and the navigation
     bounds of the replay), the CMA-ES budget and seed, H and the search box. Equal keys give the same sets."""
     digest = hashlib.sha256()
