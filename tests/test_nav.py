@@ -248,3 +248,17 @@ def test_incremental_inflation_equals_full_reinflation(rolling):
     full = np.zeros_like(cm.costs)
     _inflate(cm.obstacles, full, cm.kernel, 0, cm.nx, 0, cm.ny)
     assert np.array_equal(cm.costs, full)
+
+
+def test_three_angular_samples_turn_forward_one_way_only_like_ros():
+    # ROS pairs forward speeds with omega_min + j * d_omega, j < vtheta_samples - 1, never with omega_max: with 3
+    # samples and a symmetric window the forward arcs turn right only (why the appld8-vt4 box exists)
+    def command(vtheta_samples):
+        cm, tp, _, vel = _planner_scene(v=0.5, params=PlannerParams(vtheta_samples=vtheta_samples))
+        pose = np.array([5.0, 2.0, math.pi / 2 - 0.4])  # pointing right of the plan: the fix is a left turn
+        return tp.compute_velocity(cm, pose, vel)
+
+    ok, v, w = command(3)
+    assert ok and not (v > 0 and w > 1e-9)
+    ok, v, w = command(4)
+    assert ok and v > 0 and w > 1e-9

@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 
 from appl.nav.params import (
     APPL_SPACE,
+    APPLD_BC_SPACE,
+    APPLD_BC_VT4_SPACE,
     JACKAL_DEFAULTS,
     Param,
     ParamClipWarning,
@@ -103,3 +105,11 @@ def test_custom_space_declaration():
         Param("bad", 0.0, 1.0, 2.0)
     with pytest.raises(ParamError, match="twice"):
         ParamSpace((Param("a", 0, 1, 0.5), Param("a", 0, 1, 0.5)))
+
+
+def test_vt4_box_differs_from_the_authors_box_in_the_angular_samples_only():
+    for a, b in zip(APPLD_BC_SPACE.params, APPLD_BC_VT4_SPACE.params):
+        assert (a.name, a.high, a.default, a.integer) == (b.name, b.high, b.default, b.integer)
+        assert b.low == (4 if a.name == "vtheta_samples" else a.low)
+    theta = APPLD_BC_VT4_SPACE.validate(np.array([1.0, 1.0, 3, 3, 0.0, 0.5, 0.5, 0.0]), "clip")
+    assert theta[3] == 4  # a cloned or loaded set never gets the one-way sampler

@@ -333,9 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--cma-iters", type=int, default=None, metavar="N",
                    help="appld/appli: CMA-ES generations per context (default 40, bc.EXPERIMENT_CMA_ITERS; "
                         "popsize 12; the authors: up to 800)")
-    x.add_argument("--bc-space", choices=("appld8", "appl8"), default=None,
+    x.add_argument("--bc-space", choices=("appld8", "appl8", "appld8-vt4"), default=None,
                    help="appld/appli: the parameter box behaviour cloning searches (default appld8, the authors' "
-                        "BC bounds; appl8 = APPLR's ranges, our runs before 2026-12-16)")
+                        "BC bounds; appl8 = APPLR's ranges, our runs before 2026-12-16; appld8-vt4 = the "
+                        "authors' bounds with vtheta_samples >= 4, see nav/params.py)")
     x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
                    help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
     x.add_argument("--confident-share", type=float, default=None, metavar="F",

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -213,6 +213,16 @@ APPLD_BC_SPACE = ParamSpace(
     name="appld8",
 )
 
+#: An option, not the default: the authors' BC box with at least 4 angular samples (APPLR's lower bound). ROS's
+#: forward sampler pairs forward speeds with omega_min + j*d_omega for j < vtheta_samples - 1 and never with
+#: omega_max (ros_navigation_reference, createTrajectories), so with 3 samples a symmetric window offers forward
+#: arcs that turn one way only and the robot cannot correct a drift to that side. 4 is the smallest count with
+#: arcs both ways.
+APPLD_BC_VT4_SPACE = ParamSpace(
+    tuple(replace(p, low=4) if p.name == "vtheta_samples" else p for p in APPLD_BC_SPACE.params),
+    name="appld8-vt4",
+)
+
 #: The 7-parameter space of ros_jackal / the BARN-Challenge APPLR (no occdist_scale), offered as an option.
 ROS_JACKAL_SPACE = ParamSpace(
     (
@@ -227,7 +237,7 @@ ROS_JACKAL_SPACE = ParamSpace(
     name="ros_jackal7",
 )
 
-SPACES = {APPL_SPACE.name: APPL_SPACE, APPLD_BC_SPACE.name: APPLD_BC_SPACE, ROS_JACKAL_SPACE.name: ROS_JACKAL_SPACE}
+SPACES = {s.name: s for s in (APPL_SPACE, APPLD_BC_SPACE, APPLD_BC_VT4_SPACE, ROS_JACKAL_SPACE)}
 
 
 def bc_space(name: str) -> ParamSpace:
