@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from appl.nav.params import APPL_SPACE, SPACES, ParamError, ParamSpace, load_param_file
+from appl.nav.params import APPL_SPACE, BC_SPACE_NAMES, SPACES, ParamError, ParamSpace, load_param_file
 from appl.world.world import WorldError
 
 
@@ -333,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--cma-iters", type=int, default=None, metavar="N",
                    help="appld/appli: CMA-ES generations per context (default 40, bc.EXPERIMENT_CMA_ITERS; "
                         "popsize 12; the authors: up to 800)")
-    x.add_argument("--bc-space", choices=("appld8", "appl8", "appld8-vt4"), default=None,
+    x.add_argument("--bc-space", choices=BC_SPACE_NAMES, default=None,
                    help="appld/appli: the parameter box behaviour cloning searches (default appld8, the authors' "
                         "BC bounds; appl8 = APPLR's ranges, our runs before 2026-12-16; appld8-vt4 = the "
                         "authors' bounds with vtheta_samples >= 4, see nav/params.py)")

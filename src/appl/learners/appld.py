@@ -42,7 +42,7 @@ class APPLDConfig:
     window: int = 3  # mode filter p (the paper leaves it open; ours)
     h: tuple[float, float] = (1.0, 1.0)
     # the parameter box CMA-ES searches and the library declares: "appld8", the authors' BC bounds (Part B 2.5),
-    # or "appl8", APPLR's ranges (what our runs before 2026-12-16 used)
+    # "appl8", APPLR's ranges (what our runs before 2026-12-16 used), or the option "appld8-vt4" (nav/params.py)
     bc_space: str = DEFAULT_BC_SPACE
     # Deviation (named): the authors feed the raw 0.1-30 m ranges to the MLP. With inputs that large, the 10 ReLU
     # units can all die early in training and the classifier predicts the majority context everywhere: 2 of 48

@@ -238,6 +238,8 @@ ROS_JACKAL_SPACE = ParamSpace(
 )
 
 SPACES = {s.name: s for s in (APPL_SPACE, APPLD_BC_SPACE, APPLD_BC_VT4_SPACE, ROS_JACKAL_SPACE)}
+#: the 8-parameter boxes behaviour cloning offers (`appl experiment --bc-space`), the default first
+BC_SPACE_NAMES = (APPLD_BC_SPACE.name, APPL_SPACE.name, APPLD_BC_VT4_SPACE.name)
 
 
 def bc_space(name: str) -> ParamSpace:
