@@ -15,12 +15,17 @@ def test_quick_experiment_writes_its_reports(name, tmp_path):
     if name == "appld":
         res = json.loads((tmp_path / "appld_experiment.json").read_text())
         assert {"default", "no-context", "appld", "demonstrator"} <= set(res["table"])
-        # the region breakdown re-runs the harness's trial 0: its parts add up to that trial's time
-        for name in ("default", "no-context", "appld"):
+        # the region breakdown re-runs the harness's trials: each trial's parts add up to that trial's time
+        for name in ("default", "no-context", "appld", "demonstrator"):
             part = res["seconds_per_region"][name]
-            assert len(part["seconds"]) == 2
-            if part["outcome"] == "success":
-                assert abs(sum(part["seconds"]) - res["table"][name]["times"][0]) < 0.15
+            assert len(part["per_trial"]) == len(res["table"][name]["times"]) == 2
+            for secs, outcome, t in zip(part["per_trial"], part["outcomes"], res["table"][name]["times"]):
+                assert len(secs) == 2
+                if outcome == "success":
+                    assert abs(sum(secs) - t) < 0.15
+            ok = [s for s, o in zip(part["per_trial"], part["outcomes"]) if o == "success"]
+            if ok:
+                assert part["mean"] == pytest.approx([sum(c) / len(ok) for c in zip(*ok)])
     else:
         from appl.datasets.interaction import InteractionDataset
         from appl.policies.library import ParameterLibraryPolicy

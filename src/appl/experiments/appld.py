@@ -4,7 +4,7 @@ A simulated demonstrator drives the course once (the demonstration); APPLD learn
 (CHAMP contexts, BC per context, classifier); a "no context" baseline clones one parameter set on the whole
 demonstration. Then, under the physical-course protocol (five trials): the default planner, the no-context set,
 APPLD, and the demonstrator itself (five more drives), traversal time mean and std with Welch t-tests, and
-where each method spends its time (seconds per course region in trial 0).
+where each method spends its time (seconds per course region in every trial, and their mean).
 
 --quick: a two-region course, tiny CMA-ES budgets, two trials (exercises the pipeline for CI).
 """
@@ -90,15 +90,14 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
                                 workers=workers)
     report = write_report(run, baseline="default", gallery=0 if quick else 2)
     # the demonstrator itself, same course, fresh drives
-    demo_times, first_demo = [], None  # the first drive and its outcome, for the region breakdown
+    demo_drives = []  # (segment, outcome) of every drive, for the region breakdown
     for k in range(n_trials):
         seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
                                cfg)
-        demo_times.append(seg.meta["time"] if oc == "success" else protocol.time_limit)
-        if first_demo is None:
-            first_demo = (seg, oc)
+        demo_drives.append((seg, oc))
+    demo_times = [seg.meta["time"] if oc == "success" else protocol.time_limit for seg, oc in demo_drives]
     times = {"demonstrator": demo_times, **policy_times(load_run(run)[1])}
-    regions = region_breakdown(world, specs, protocol, first_demo)
+    regions = region_breakdown(world, specs, protocol, demo_drives, n_trials)
     table = {}
     for name, t in times.items():
         table[name] = {"mean": statistics.mean(t), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
@@ -117,23 +116,36 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         vs = "" if p is None else f"   APPLD vs {name}: p = {p:.3g}"
         print(f"  {name:14s} traversal time {e['mean']:6.1f} +- {e['std']:4.1f} s{vs}")
     kinds = [r["kind"] for r in world.meta["regions"]]
-    print("  seconds per region in trial 0 (" + " | ".join(kinds) + "):")
+    print("  mean seconds per region over the successful trials (" + " | ".join(kinds) + "):")
     for name, secs in regions.items():
-        print(f"  {name:14s} " + " | ".join(f"{s:5.1f}" for s in secs["seconds"]) + f"   ({secs['outcome']})")
+        n_ok = secs["outcomes"].count("success")
+        row = " | ".join(f"{s:5.1f}" for s in secs["mean"]) if secs["mean"] is not None else "no successful trial"
+        print(f"  {name:14s} {row}   ({n_ok}/{len(secs['outcomes'])} succeeded)")
     print(f"report: {report}")
     return report
 
 
 def region_breakdown(world: World, specs: list[PolicySpec], protocol: Protocol,
-                     demo: tuple[Segment, str]) -> dict[str, dict]:
-    """Where each method spends its time: seconds per course region in trial 0 (the harness's own seed, re-run
-    with its log) and in the demonstrator's first drive (`demo`: its segment and outcome)."""
-    seed = trial_seed(protocol.seed, world.name, 0)
-    seg, outcome = demo
-    out = {"demonstrator": {"seconds": time_in_regions(world, seg.t, seg.pose[:, 0], seg.pose[:, 1]),
-                            "outcome": outcome}}
+                     demo_drives: list[tuple[Segment, str]], trials: int) -> dict[str, dict]:
+    """Where each method spends its time: seconds per course region in every trial (the harness's own trial
+    seeds, re-run with their logs) and in every demonstrator drive (`demo_drives`: segments and outcomes).
+
+    Per method: `per_trial` (one list of region seconds per trial, adding up to the trial's duration),
+    `outcomes`, `mean` (per region, over the successful trials) and, as before, `seconds`/`outcome` of trial 0."""
+    drives: dict[str, list[tuple[list[float], str]]] = {
+        "demonstrator": [(time_in_regions(world, seg.t, seg.pose[:, 0], seg.pose[:, 1]), oc)
+                         for seg, oc in demo_drives]}
     for spec in specs:
-        res = run_episode(world, build_policy(spec), seed, episode_config(protocol))
-        lg = res.log
-        out[spec.name] = {"seconds": time_in_regions(world, lg["t"], lg["x"], lg["y"]), "outcome": res.outcome}
+        drives[spec.name] = []
+        for k in range(trials):
+            res = run_episode(world, build_policy(spec), trial_seed(protocol.seed, world.name, k),
+                              episode_config(protocol))
+            lg = res.log
+            drives[spec.name].append((time_in_regions(world, lg["t"], lg["x"], lg["y"]), res.outcome))
+    out = {}
+    for name, runs in drives.items():
+        ok = [secs for secs, oc in runs if oc == "success"]
+        out[name] = {"seconds": runs[0][0], "outcome": runs[0][1], "per_trial": [secs for secs, _ in runs],
+                     "outcomes": [oc for _, oc in runs],
+                     "mean": np.mean(ok, axis=0).tolist() if ok else None}
     return out
