@@ -149,6 +149,8 @@ def test_barn_all_is_fast(barn_root: Path) -> None:
     assert len(resolve_worlds("barn:test@applr")) == 50
     assert resolve_worlds("barn:test@applr")[0].meta["start_goal"] == "applr"
     assert [w.meta["index"] for w in resolve_worlds("barn:0-9")] == list(range(10))
+    # every third world, the 100-world subset of the APPLI write-up
+    assert [w.meta["index"] for w in resolve_worlds("barn:0-297/3@applr")] == list(range(0, 298, 3))
     assert [w.meta["index"] for w in resolve_worlds("barn:1,5,7")] == [1, 5, 7]
     assert [w.meta["index"] for w in resolve_worlds("barn:2,10-12")] == [2, 10, 11, 12]
     assert {w.meta["split"] for w in resolve_worlds("barn:train")} == {"train"}
@@ -181,6 +183,10 @@ def test_barn_bad_index_and_files(tmp_path: Path) -> None:
             load_barn_world(bad, root)  # type: ignore[arg-type]
     with pytest.raises(WorldError, match="grid_4.npy is missing"):
         load_barn_world(4, root)
+    for spec, why in (("barn:0-9/0", "step must be >= 1"), ("barn:5/2", "needs a range"),
+                      ("barn:0,3,...,297", "must be an integer, got '...'")):
+        with pytest.raises(WorldError, match=why):
+            resolve_worlds(spec, root)
     fake_barn(root, 5, grid=np.zeros((29, 30), dtype=np.int64))
     with pytest.raises(WorldError, match=r"grid_5\.npy has shape \(29, 30\)"):
         load_barn_world(5, root)

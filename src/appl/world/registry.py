@@ -31,7 +31,7 @@ from appl.world.generator import generate_world
 from appl.world.mapfile import load_ros_map
 from appl.world.world import World, WorldError
 
-FORMS = ("barn:N", "barn:train", "barn:test", "barn:all", "barn:A-B", "barn:N,M,...", "barn:...@applr",
+FORMS = ("barn:N", "barn:train", "barn:test", "barn:all", "barn:A-B", "barn:A-B/STEP", "barn:N,M,...", "barn:...@applr",
          "gen:N", "gen:seed=S", "gen:N,fill=F,passes=P,seed0=S", "course:NAME", "course:KIND+KIND+...",
          "a world file (.yaml/.yml/.json)", "a ROS map YAML (with an image: key)")
 
@@ -40,7 +40,7 @@ def list_world_sources() -> str:
     """Help text describing every accepted world spec."""
     return (
         "World specs:\n"
-        "  barn:12 | barn:train (250) | barn:test (50) | barn:all (300) | barn:0-9 | barn:1,5,7\n"
+        "  barn:12 | barn:train (250) | barn:test (50) | barn:all (300) | barn:0-9 | barn:0-297/3 | barn:1,5,7\n"
         "      BARN worlds (needs --barn DIR or APPL_BARN_DIR); add @applr for the APPLR start/goal\n"
         "  gen:10 | gen:seed=5 | gen:10,fill=0.25,passes=2,seed0=100\n"
         "      generated BARN-like worlds (count, seed or seed0, fill in (0, 0.6), passes 0..10); @applr works too\n"
@@ -80,12 +80,18 @@ def _barn_ids(sel: str, spec: str) -> list[int]:
         return list(named[sel.lower()])
     ids: list[int] = []
     for part in sel.split(","):
-        lo, dash, hi = part.partition("-")
+        rng, slash, step_text = part.partition("/")
+        lo, dash, hi = rng.partition("-")
+        if slash and not dash:
+            raise _unknown(spec, f"a step (/{step_text.strip()}) needs a range, e.g. 0-297/3")
         if dash:
             a, b = _int(lo, spec, "a range start"), _int(hi, spec, "a range end")
+            step = _int(step_text, spec, "a range step") if slash else 1
             if a > b:
                 raise _unknown(spec, f"range {a}-{b} is empty")
-            ids.extend(range(a, b + 1))
+            if step < 1:
+                raise _unknown(spec, f"a range step must be >= 1, got {step}")
+            ids.extend(range(a, b + 1, step))
         else:
             ids.append(_int(part, spec, "a BARN index"))
     bad = [i for i in ids if not 0 <= i < N_WORLDS]
