@@ -76,3 +76,10 @@ def test_experiment_refuses_a_cma_budget_below_one_generation(tmp_path, capsys):
     assert main(["experiment", "appld", "--cma-iters", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--cma-iters 0: give at least 1" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()  # refused before any work
+
+
+def test_appli_experiment_rejects_a_bad_barn_spec_before_learning(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert main(["experiment", "appli", "--quick", "--barn-worlds", "barn:0,3,...,297", "--out", str(out)]) == 2
+    assert "unknown world spec 'barn:0,3,...,297'" in capsys.readouterr().err
+    assert not any(out.rglob("*.pt")) and not (out / "interactions").exists()  # refused before any work

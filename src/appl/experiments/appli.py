@@ -50,6 +50,7 @@ from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
 from appl.policies.library import ParameterLibraryPolicy
 from appl.world.courses import COURSES, make_course, region_track
+from appl.world.registry import resolve_worlds
 from appl.world.world import World, WorldError
 
 # the seed's column order of the BARN table; DWA is the default planner
@@ -184,6 +185,10 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     if bc_space is not None:
         acfg.bc_space = bc_space
     acfg.check()  # before the interventions and any learning
+    barn_spec = None
+    if barn:  # a bad world spec or a missing dataset fails now, not after an hour of learning
+        barn_spec = _barn_worlds(barn_worlds, quick, barn_root)
+        resolve_worlds(barn_spec, barn_root)
     rules = InterventionRules(max_interventions=3 if quick else 10, reset_from=reset_from,
                               lookback=3.0 if reset_from == "trigger" else InterventionRules.lookback)
 
@@ -244,7 +249,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         bprotocol = dataclasses.replace(get_protocol("applr-paper"), seed=seed)
         if quick:
             bprotocol = dataclasses.replace(bprotocol, time_limit=20.0)
-        spec = _barn_worlds(barn_worlds, quick, barn_root)
+        spec = barn_spec
         btrials = barn_trials or (2 if quick else 12)
         run = evaluate_or_set_aside(out / "barn", barn_policies, bprotocol, worlds_spec=spec, trials=btrials,
                                     workers=workers, barn_root=barn_root)
