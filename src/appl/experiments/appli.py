@@ -186,7 +186,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         acfg.bc_space = bc_space
     acfg.check()  # before the interventions and any learning
     barn_spec = None
-    if barn:  # a bad world spec or a missing dataset fails now, not after an hour of learning
+    if barn:  # a bad world spec or a BARN spec without the dataset fails now, not after the learning
         barn_spec = _barn_worlds(barn_worlds, quick, barn_root)
         resolve_worlds(barn_spec, barn_root)
     rules = InterventionRules(max_interventions=3 if quick else 10, reset_from=reset_from,
@@ -249,13 +249,12 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         bprotocol = dataclasses.replace(get_protocol("applr-paper"), seed=seed)
         if quick:
             bprotocol = dataclasses.replace(bprotocol, time_limit=20.0)
-        spec = barn_spec
         btrials = barn_trials or (2 if quick else 12)
-        run = evaluate_or_set_aside(out / "barn", barn_policies, bprotocol, worlds_spec=spec, trials=btrials,
+        run = evaluate_or_set_aside(out / "barn", barn_policies, bprotocol, worlds_spec=barn_spec, trials=btrials,
                                     workers=workers, barn_root=barn_root)
         reports["barn"] = write_report(run, baseline="dwa", gallery=0 if quick else 2, barn_root=barn_root)
         s = json.loads((run / "summary.json").read_text())
-        barn_result = {"worlds": spec, "trials": btrials, "worse_matrix": s["worse_matrix"]["percent"],
+        barn_result = {"worlds": barn_spec, "trials": btrials, "worse_matrix": s["worse_matrix"]["percent"],
                        "normalised_time": s["normalised_time"],
                        "vs_dwa": {m: s["relative_improvement"][m]["all"] for m in s["relative_improvement"]}}
 
