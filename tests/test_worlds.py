@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from pathlib import Path
 
@@ -185,7 +186,7 @@ def test_barn_bad_index_and_files(tmp_path: Path) -> None:
         load_barn_world(4, root)
     for spec, why in (("barn:0-9/0", "step must be >= 1"), ("barn:5/2", "needs a range"),
                       ("barn:0,3,...,297", "must be an integer, got '...'")):
-        with pytest.raises(WorldError, match=why):
+        with pytest.raises(WorldError, match=re.escape(why)):
             resolve_worlds(spec, root)
     fake_barn(root, 5, grid=np.zeros((29, 30), dtype=np.int64))
     with pytest.raises(WorldError, match=r"grid_5\.npy has shape \(29, 30\)"):

@@ -131,7 +131,7 @@ def region_breakdown(world: World, specs: list[PolicySpec], protocol: Protocol,
     seeds, re-run with their logs) and in every demonstrator drive (`demo_drives`: segments and outcomes).
 
     Per method: `per_trial` (one list of region seconds per trial, adding up to the trial's duration),
-    `outcomes`, `mean` (per region, over the successful trials) and, as before, `seconds`/`outcome` of trial 0."""
+    `outcomes`, and `mean` (per region, over the successful trials)."""
     drives: dict[str, list[tuple[list[float], str]]] = {
         "demonstrator": [(time_in_regions(world, seg.t, seg.pose[:, 0], seg.pose[:, 1]), oc)
                          for seg, oc in demo_drives]}
@@ -145,7 +145,6 @@ def region_breakdown(world: World, specs: list[PolicySpec], protocol: Protocol,
     out = {}
     for name, runs in drives.items():
         ok = [secs for secs, oc in runs if oc == "success"]
-        out[name] = {"seconds": runs[0][0], "outcome": runs[0][1], "per_trial": [secs for secs, _ in runs],
-                     "outcomes": [oc for _, oc in runs],
+        out[name] = {"per_trial": [secs for secs, _ in runs], "outcomes": [oc for _, oc in runs],
                      "mean": np.mean(ok, axis=0).tolist() if ok else None}
     return out
