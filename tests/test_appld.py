@@ -13,7 +13,7 @@ from appl.humans.teleop import SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
 from appl.learners.bc import CMAConfig
 from appl.learners.champ import ChampParams
-from appl.nav.params import APPL_SPACE, APPLD_BC_SPACE, ROS_JACKAL_SPACE, ParamError
+from appl.nav.params import APPL_SPACE, APPLD_BC_SPACE, APPLD_BC_VT4_SPACE, ROS_JACKAL_SPACE, ParamError
 from appl.policies.library import ParameterLibraryPolicy
 from appl.world.courses import make_course
 
@@ -35,20 +35,22 @@ def test_appld_finds_contexts_and_builds_a_deployable_policy(learned):
     assert 2 <= len(info["contexts"]) <= 6 and info["classifier"]["train_acc"] > 0.8
     assert info["contexts"][0][0] == 0 and info["contexts"][-1][1] == len(seg)
     res = run_episode(w, policy, seed=1, config=EpisodeConfig(time_limit=60))
-    assert res.outcome in ("success", "timeout", "collision") and len(set(policy.contexts)) >= 1
+    # deployed on the course it was taught on, the library drives it through and uses more than one context
+    assert res.outcome == "success", res.summary()
+    assert len(set(policy.contexts)) >= 2, policy.contexts
     th = res.log["theta"]
-    assert policy.space is APPLD_BC_SPACE  # the authors' BC box (APPLDConfig.bc_space) is the library's space
-    assert np.all(th >= APPLD_BC_SPACE.low) and np.all(th <= APPLD_BC_SPACE.high)
+    assert policy.space is APPLD_BC_VT4_SPACE  # the default BC box (APPLDConfig.bc_space) is the library's space
+    assert np.all(th >= APPLD_BC_VT4_SPACE.low) and np.all(th <= APPLD_BC_VT4_SPACE.high)
 
 
 def test_library_policy_file_round_trip(learned, tmp_path):
     _, seg, policy, _ = learned
     path = policy.save(tmp_path / "appld.pt")
-    back = ParameterLibraryPolicy.load(path, APPLD_BC_SPACE)
+    back = ParameterLibraryPolicy.load(path, APPLD_BC_VT4_SPACE)
     assert torch.load(path, weights_only=False)["classifier"]["arch"] == "mlp-std"  # the default: standardised
     assert back.library.keys() == policy.library.keys()
     assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, len(seg), 25))
-    for other in (APPL_SPACE, ROS_JACKAL_SPACE):  # same names, other bounds; other names
+    for other in (APPL_SPACE, APPLD_BC_SPACE, ROS_JACKAL_SPACE):  # same names, other bounds; other names
         with pytest.raises(ParamError, match="made for parameter space"):
             ParameterLibraryPolicy.load(path, other)
 
@@ -114,7 +116,7 @@ def test_appli_reuses_cloned_sets_only_for_the_same_segments_and_bc(learned):
     other, info6 = learn_appli([a], APPLIConfig(cma=cma, classifier_epochs=1, bc_space="appl8"), log=msgs.append,
                                cloned=cloned)
     assert not any("reusing" in m for m in msgs) and info6["bc_key"] != info["bc_key"]
-    assert first.space is APPLD_BC_SPACE and other.space is APPL_SPACE
+    assert first.space is APPLD_BC_VT4_SPACE and other.space is APPL_SPACE
     from appl.learners.bc import saved_settings
 
     # a library saved before the box was a setting was cloned in APPLR's box, and is compared as such
@@ -163,7 +165,7 @@ def test_classifier_is_seeded_and_raw_input_option_round_trips(learned, tmp_path
         assert torch.equal(torch.get_rng_state(), state)  # and the caller's torch RNG is left as it was
         nets.append(policy.net)
     assert all(torch.equal(a, b) for a, b in zip(nets[0].state_dict().values(), nets[1].state_dict().values()))
-    back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPLD_BC_SPACE)
+    back = ParameterLibraryPolicy.load(policy.save(tmp_path / "raw.pt"), APPLD_BC_VT4_SPACE)
     assert torch.load(tmp_path / "raw.pt", weights_only=False)["classifier"]["arch"] == "mlp"
     assert all(back.predict(seg.scan[i]) == policy.predict(seg.scan[i]) for i in range(0, 200, 25))
 

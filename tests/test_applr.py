@@ -41,10 +41,18 @@ def test_whatever_the_network_outputs_parameters_stay_in_theta():
     assert np.all(th >= APPL_SPACE.low) and np.all(th <= APPL_SPACE.high)
 
 
+def _env(time_limit: float):
+    from appl.envs.meta_env import MetaEnvConfig
+    from appl.episode.runner import EpisodeConfig
+
+    return MetaEnvConfig(worlds="gen:1", period=0.5, progress_axis="y", collision_penalty=35.0,
+                         episode=EpisodeConfig(time_limit=time_limit))
+
+
 def test_training_resumes_step_counter_buffer_and_noise(tmp_path):
     from appl.learners.applr import APPLRConfig, train_applr
 
-    cfg = APPLRConfig(worlds="gen:1", total_steps=24, n_envs=1, period=0.5, time_limit=4.0, success_y=None,
+    cfg = APPLRConfig(env=_env(4.0), total_steps=24, n_envs=1,
                       learning_starts=8, checkpoint_every=12, batch_size=8, buffer_size=1000, net_arch=(16, 16))
     train_applr(cfg, tmp_path, resume=False, progress=False)
     state = json.loads((tmp_path / "state.json").read_text())
@@ -63,15 +71,15 @@ def test_training_resumes_step_counter_buffer_and_noise(tmp_path):
     assert model.replay_buffer.n_steps == 4  # n-step returns survive the checkpoint
     pol = NeuralPolicy.load(tmp_path / "policy.pt", APPL_SPACE)
     assert pol.meta["steps"] == 40
-    cfg.period = 1.0
+    cfg.env.period = 1.0
     with pytest.raises(ValueError, match="other settings"):
         train_applr(cfg, tmp_path, resume=True, progress=False)
 
 
 def test_a_neural_policy_runs_through_the_evaluation_harness(tmp_path):
-    from appl.eval.policyspec import fixed_spec, parse_policy_arg
     from appl.eval.protocols import get_protocol
     from appl.eval.runner import evaluate, read_rows
+    from appl.policies.registry import fixed_spec, parse_policy_arg
 
     torch.manual_seed(1)
     path = NeuralPolicy(mlp(729, (16,), 8), APPL_SPACE, arch=(16,)).save(tmp_path / "p.pt")
@@ -93,7 +101,7 @@ def test_distributed_rollouts_on_a_local_ray_cluster(tmp_path):
 
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
     try:
-        cfg = APPLRConfig(worlds="gen:1", total_steps=16, n_envs=2, period=0.5, time_limit=3.0, success_y=None,
+        cfg = APPLRConfig(env=_env(3.0), total_steps=16, n_envs=2,
                           learning_starts=8, checkpoint_every=100, batch_size=8, buffer_size=1000, net_arch=(16, 16))
         path = train_applr(cfg, tmp_path, resume=False, progress=False, use_ray=True)
         state = json.loads((tmp_path / "state.json").read_text())

@@ -5,21 +5,17 @@ import pytest
 import torch
 from torch import nn
 
-from appl.learners.context import (
+from appl.learners.context import ScanAugment, edl_loss, kl_dirichlet_uniform, scan_augment, train_classifier
+from appl.policies.context import (
     ConvScanNet,
     ModeFilter,
-    ScanAugment,
     Standardize,
     appld_features,
     appld_mlp,
     appli_features,
     confident_context,
-    edl_loss,
     edl_outputs,
-    kl_dirichlet_uniform,
     path_bearing_ok,
-    scan_augment,
-    train_classifier,
 )
 
 

@@ -133,7 +133,7 @@ def test_exact_optimisations_are_exact_for_other_parameter_sets(overrides):
 
 
 def test_plan_ahead_is_the_plan_resampled_in_the_robot_frame():
-    from appl.episode.runner import plan_ahead
+    from appl.policies.observation import plan_ahead
 
     plan = np.stack([np.linspace(0.0, 5.0, 101), np.full(101, 1.0)], axis=1)  # along +x at y = 1
     pts = plan_ahead(plan, np.array([1.0, 1.0, np.pi / 2]))  # robot on the plan, facing +y

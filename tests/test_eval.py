@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
+from appl.cli.evaluate import add as add_eval_commands
 from appl.eval import (
     COLUMNS,
     EvalError,
@@ -32,10 +33,10 @@ from appl.eval import (
     worse_matrix,
 )
 from appl.eval import runner as eval_runner
-from appl.eval.cli_eval import add_eval_commands
 from appl.eval.protocols import worlds_for
 from appl.eval.report import compare_runs, write_report
 from appl.policies.base import FixedPolicy
+from appl.policies.registry import PolicyError
 
 TINY = dataclasses.replace(get_protocol("applr-paper"), name="tiny", worlds="gen:2@applr", time_limit=6.0,
                            failure_penalty=4.0, trials=2, description="test protocol")
@@ -120,11 +121,11 @@ def test_policy_syntax(tmp_path):
            ("fast:warp=2", "unknown parameter 'warp'"),
            ("fast:max_vel_x=9", "out of bounds"), ("fast:max_vel_x=abc", "not a number"), ("??", "cannot read")]
     for arg, msg in bad:
-        with pytest.raises(EvalError, match=msg):
+        with pytest.raises(PolicyError, match=msg):
             parse_policy_arg(arg)
-    with pytest.raises(EvalError, match="unknown kind 'nope'"):
+    with pytest.raises(PolicyError, match="unknown kind 'nope'"):
         build_policy(PolicySpec("p", "nope", {}))
-    with pytest.raises(EvalError, match="cannot import 'appl.no_such_module'"):
+    with pytest.raises(PolicyError, match="cannot import 'appl.no_such_module'"):
         build_policy(PolicySpec("p", "nope", {}, module="appl.no_such_module"))
 
 
@@ -142,7 +143,7 @@ def test_register_policy_kind(tmp_path):
     assert PolicySpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
     build_policy(spec)
     assert built == [spec.data["path"]]
-    with pytest.raises(EvalError, match="not found"):
+    with pytest.raises(PolicyError, match="not found"):
         parse_policy_arg("learned=testkind:/nonexistent/file.bin")
 
 
@@ -183,7 +184,7 @@ def test_a_changed_policy_file_is_another_policy(tmp_path, capsys):
     build_policy(spec)
     with copy.open("ab") as f:
         f.write(b"\0")
-    with pytest.raises(EvalError, match="changed after the evaluation started"):
+    with pytest.raises(PolicyError, match="changed after the evaluation started"):
         build_policy(spec)
 
 

@@ -11,13 +11,14 @@ from hypothesis import strategies as st
 
 import appl.envs  # noqa: F401  (registers the id)
 from appl.envs.meta_env import MetaEnvConfig, MetaNavEnv
+from appl.episode.runner import EpisodeConfig
 from appl.nav.params import APPL_SPACE
 from appl.world.courses import make_course
 
 
 @pytest.fixture(scope="module")
 def env():
-    cfg = MetaEnvConfig(period=1.0, time_limit=8.0)
+    cfg = MetaEnvConfig(period=1.0, episode=EpisodeConfig(time_limit=8.0))
     return MetaNavEnv(cfg, worlds=[make_course(["open"], seed=0)])
 
 
@@ -26,7 +27,8 @@ def test_passes_gymnasium_env_checker(env):
 
 
 def test_registered_id_makes_the_env():
-    e = gym.make("appl/MetaNav-v0", config=MetaEnvConfig(worlds="gen:1", period=1.0, time_limit=4.0))
+    cfg = MetaEnvConfig(worlds="gen:1", period=1.0, episode=EpisodeConfig(time_limit=4.0))
+    e = gym.make("appl/MetaNav-v0", config=cfg)
     obs, info = e.reset(seed=0)
     assert obs.shape == (720 + 1 + 8,) and info["world"] == "gen:0"
     e.close()
@@ -62,7 +64,8 @@ def test_episode_ends_with_success_and_terminal_reward(env):
 @given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-5, 5)), min_size=8,
                 max_size=8))
 def test_any_action_gives_parameters_inside_theta(action):
-    e = MetaNavEnv(MetaEnvConfig(period=0.1, time_limit=1.0), worlds=[make_course(["open"], seed=0)])
+    cfg = MetaEnvConfig(period=0.1, episode=EpisodeConfig(time_limit=1.0))
+    e = MetaNavEnv(cfg, worlds=[make_course(["open"], seed=0)])
     e.reset(seed=0)
     _, r, _, _, info = e.step(np.array(action, dtype=np.float64))
     th = info["theta"]

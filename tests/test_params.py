@@ -13,7 +13,6 @@ from appl.nav.params import (
     APPL_SPACE,
     APPLD_BC_SPACE,
     APPLD_BC_VT4_SPACE,
-    JACKAL_DEFAULTS,
     Param,
     ParamClipWarning,
     ParamError,
@@ -23,7 +22,7 @@ from appl.nav.params import (
 
 
 def test_defaults_and_bounds():
-    assert tuple(APPL_SPACE.default) == JACKAL_DEFAULTS
+    assert tuple(APPL_SPACE.default) == (0.5, 1.57, 6, 20, 0.1, 0.75, 1.0, 0.3)  # the Jackal's shipped values
     assert APPL_SPACE.names == ("max_vel_x", "max_vel_theta", "vx_samples", "vtheta_samples", "occdist_scale",
                                 "pdist_scale", "gdist_scale", "inflation_radius")
     assert list(APPL_SPACE.low) == [0.2, 0.314, 4, 4, 0.05, 0.1, 0.1, 0.01]
@@ -49,7 +48,7 @@ def test_integer_parameters_are_rounded():
 
 def test_nonfinite_and_shape_errors():
     with pytest.raises(ParamError, match="non-finite"):
-        APPL_SPACE.validate([math.nan] + list(JACKAL_DEFAULTS[1:]))
+        APPL_SPACE.validate([math.nan] + list(APPL_SPACE.default[1:]))
     with pytest.raises(ParamError, match="expected 8 values"):
         APPL_SPACE.validate([1.0, 2.0])
     with pytest.raises(ParamError, match="unknown parameter"):
@@ -102,9 +101,36 @@ def test_custom_space_declaration():
     space = ParamSpace((Param("max_vel_x", 0.1, 1.0, 0.5), Param("vx_samples", 3, 9, 5, integer=True)), name="mine")
     assert space.dim == 2 and space.validate([2.0, 4.4], "clip").tolist() == [1.0, 4.0]
     with pytest.raises(ParamError, match="default"):
-        Param("bad", 0.0, 1.0, 2.0)
+        Param("max_vel_x", 0.0, 1.0, 2.0)
     with pytest.raises(ParamError, match="twice"):
-        ParamSpace((Param("a", 0, 1, 0.5), Param("a", 0, 1, 0.5)))
+        ParamSpace((Param("max_vel_x", 0, 1, 0.5), Param("max_vel_x", 0, 1, 0.5)))
+
+
+def test_parameters_are_routed_by_declaration():
+    from appl.nav.move_base import NavigationStack
+
+    # a name no component of the stack can set is refused when the space is built, with the routable names
+    with pytest.raises(ParamError, match=r"cannot be routed.*planner: max_vel_x"):
+        Param("max_speed", 0.1, 1.0, 0.5)
+    with pytest.raises(ParamError, match="cannot be routed to the inflation"):
+        Param("max_vel_x", 0.1, 1.0, 0.5, component="inflation")
+    with pytest.raises(ParamError, match="unknown component"):
+        Param("max_vel_x", 0.1, 1.0, 0.5, component="arm")
+    # defaults come from the stack's own Jackal values when not given
+    assert Param("occdist_scale", 0, 1).default == 0.1 and Param("cost_scaling_factor", 1, 20,
+                                                                  component="inflation").default == 10.0
+    # every declared parameter reaches its component: planner fields, one or both inflation layers
+    space = ParamSpace((Param("max_vel_x", 0.1, 2.0), Param("occdist_scale", 0, 1),
+                        Param("inflation_radius", 0.0, 0.6, component="local_inflation"),
+                        Param("cost_scaling_factor", 1.0, 20.0, component="global_inflation")), name="routes")
+    nav = NavigationStack((0, 0, 5, 5), (4, 4), 0.0, space=space)
+    nav.set_params({"max_vel_x": 1.2, "occdist_scale": 0.4, "inflation_radius": 0.45, "cost_scaling_factor": 3.0})
+    assert nav.params.max_vel_x == 1.2 and nav.params.occdist_scale == 0.4
+    assert nav.local.cfg.inflation_radius == 0.45 and nav.global_.cfg.inflation_radius == 0.3
+    assert nav.global_.cfg.cost_scaling_factor == 3.0 and nav.local.cfg.cost_scaling_factor == 10.0
+    yaml_text = space.to_ros_yaml(nav.theta)
+    assert "local_costmap:\n    inflater_layer:\n      inflation_radius: 0.45" in yaml_text
+    assert "global_costmap:\n    inflater_layer:\n      cost_scaling_factor: 3.0" in yaml_text
 
 
 def test_vt4_box_differs_from_the_authors_box_in_the_angular_samples_only():

@@ -5,7 +5,7 @@ import sys
 
 SCRIPT = """
 import warnings
-from appl.eval.policyspec import fixed_spec
+from appl.policies.registry import fixed_spec
 from appl.eval.runner import evaluate
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")

@@ -12,12 +12,11 @@ import dataclasses
 import json
 from pathlib import Path
 
-from appl.eval.cli_eval import _print_table
-from appl.eval.policyspec import PolicySpec, file_spec, fixed_spec
 from appl.eval.protocols import get_protocol
-from appl.eval.report import write_report
+from appl.eval.report import print_policy_table, write_report
 from appl.eval.runner import evaluate_or_set_aside
 from appl.nav.params import APPL_SPACE
+from appl.policies.registry import PolicySpec, file_spec, fixed_spec
 
 APPLD_OPEN_SPACE = [1.91, 1.70, 10, 47, 0.08, 0.71, 0.35, 0.23]
 SHIPPED_APPLR = Path(__file__).parent / "data" / "applr.pt"
@@ -40,7 +39,7 @@ def run_demo(out: Path, n_worlds: int = 6, seed: int = 0, quick: bool = False, w
     run = evaluate_or_set_aside(out, demo_policies(), protocol, worlds_spec=f"gen:{n_worlds}", trials=trials,
                                 workers=workers, progress=True)
     report = write_report(run, baseline="default", gallery=1 if quick else 2)
-    _print_table(run)
+    print_policy_table(run)
     summary = json.loads((run / "summary.json").read_text())
     for name, imp in summary.get("relative_improvement", {}).items():
         imp = imp.get("all", imp) if isinstance(imp, dict) else {}

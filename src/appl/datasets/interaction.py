@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from appl.errors import ApplError
 from appl.meta import write_bytes_atomic
 
 FORMAT = "appl-interaction"
@@ -36,7 +37,7 @@ KINDS = ("demonstration", "intervention", "feedback", "observation")
 ARRAYS = ("t", "scan", "pose", "vel", "action", "goal", "plan_xy", "plan_offsets", "feedback")
 
 
-class DatasetError(ValueError):
+class DatasetError(ApplError):
     """A dataset file is missing, truncated or inconsistent. The message names the file and the problem."""
 
 

@@ -22,38 +22,38 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from appl.episode.runner import EpisodeConfig, Simulation, local_goal_angle
+from appl.episode.runner import EpisodeConfig, Simulation
 from appl.nav.params import APPL_SPACE, ParamSpace
-from appl.policies.base import MetaObservation
+from appl.policies.observation import encode_observation, meta_observation
 from appl.world.world import World
 
 
 @dataclass
 class MetaEnvConfig:
-    worlds: str = "gen:20"  # a world spec for appl.world.registry.resolve_worlds, or pass a list of worlds
-    period: float = 2.0  # seconds of navigation per meta-step
+    """The meta-environment (seed Sec. 3 and 7.1).
+
+    worlds: a world spec for `appl.world.registry.resolve_worlds` (or pass a list of worlds to the env).
+    period: seconds of navigation per meta-step (seed: 2 s; the released code: 1 s).
+    scan_cap: metres at which the encoded scan saturates (seed: 2 m).
+    c_f, c_p, c_c: the reward weights of R_f, R_p and R_c.
+    progress_axis: "goal" (the seed's general R_p) or "y" (the seed's BARN simplification).
+    min_range_floor: d is floored here so R_c stays finite when a beam reads about 0.
+    collision_penalty: extra cost of a collision (0 = the seed's reward exactly). With collisions ending the
+        episode, the seed's -1 per step makes an early crash cheaper than a slow success; (time limit + 20 s) /
+        period prices a crash like a failed trial of the applr-paper protocol.
+    episode: the trial itself (time limit, success rule, local-goal lookahead, robot, laser, stack).
+    """
+
+    worlds: str = "gen:20"
+    period: float = 2.0
     scan_cap: float = 2.0
-    local_goal_lookahead: float = 1.0
     c_f: float = 1.0
     c_p: float = 1.0
     c_c: float = 0.1
-    progress_axis: str = "goal"  # "goal" (seed's general R_p) or "y" (seed's BARN simplification)
-    min_range_floor: float = 0.05  # d is floored here so R_c stays finite when a beam reads ~0
-    # Extra cost of a collision (0 = the seed's reward exactly). With collisions ending the episode, the seed's
-    # -1 per step makes an early crash cheaper than a slow success; a penalty of (time limit + 20 s) / period
-    # prices a crash like the applr-paper protocol's failed trial (stuck until the limit, plus 20 s).
+    progress_axis: str = "goal"
+    min_range_floor: float = 0.05
     collision_penalty: float = 0.0
-    time_limit: float = 50.0
-    goal_radius: float = 1.0
-    success_y: float | None = None
-    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-
-
-def encode_observation(obs: MetaObservation, space: ParamSpace, scan_cap: float) -> np.ndarray:
-    """The meta-state vector s_t = (x_t, theta_{t-1}) shared by the environment and deployed neural policies."""
-    scan = np.minimum(np.nan_to_num(obs.scan, nan=scan_cap, posinf=scan_cap), scan_cap) / scan_cap
-    theta = np.clip(space.normalize(obs.prev_theta), -1.0, 1.0)
-    return np.concatenate([np.clip(scan, 0.0, 1.0), [obs.local_goal_angle / np.pi], theta]).astype(np.float32)
+    episode: EpisodeConfig = field(default_factory=lambda: EpisodeConfig(time_limit=50.0))
 
 
 class MetaNavEnv(gym.Env):
@@ -82,15 +82,6 @@ class MetaNavEnv(gym.Env):
         self._geometries: dict[int, object] = {}
 
     # ------------------------------------------------------------------------------------------ helpers
-    def _episode_config(self) -> EpisodeConfig:
-        cfg = self.cfg
-        ep = cfg.episode
-        ep.time_limit = cfg.time_limit
-        ep.goal_radius = cfg.goal_radius
-        ep.success_y = cfg.success_y
-        ep.local_goal_lookahead = cfg.local_goal_lookahead
-        return ep
-
     def _obs(self) -> np.ndarray:
         return encode_observation(self.sim.observe(), self.space, self.cfg.scan_cap)
 
@@ -107,7 +98,7 @@ class MetaNavEnv(gym.Env):
         world = self.worlds[i]
         geom = self._geometries.get(i)
         trial_seed = int(self.np_random.integers(2**31 - 1))
-        self.sim = Simulation(world, trial_seed, self._episode_config(), self.space, geom)
+        self.sim = Simulation(world, trial_seed, self.cfg.episode, self.space, geom)
         self._geometries[i] = self.sim.geometry
         self.sim.set_params(self.space.default)
         return self._obs(), self._info()
@@ -149,9 +140,8 @@ class MetaNavEnv(gym.Env):
     def _terminal_obs(self, scan: np.ndarray) -> np.ndarray:
         """The final meta-state: the scan at the end pose (the simulation has stopped ticking)."""
         sim = self.sim
-        angle = local_goal_angle(sim.nav.plan, sim.pose(), sim.world.goal, self.cfg.local_goal_lookahead)
-        obs = MetaObservation(sim.t_end, scan, sim.angles, sim.pose(), np.zeros(2), np.array(sim.world.goal), angle,
-                              sim.theta.copy())
+        obs = meta_observation(sim.t_end, scan, sim.angles, sim.pose(), (0.0, 0.0), sim.world.goal, sim.nav.plan,
+                               sim.theta, self.cfg.episode.local_goal_lookahead)
         return encode_observation(obs, self.space, self.cfg.scan_cap)
 
     def render(self):

@@ -18,6 +18,7 @@ import numpy as np
 from appl.nav.move_base import NavConfig, NavigationStack
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.base import FixedPolicy, MetaObservation, ParameterPolicy
+from appl.policies.observation import meta_observation
 from appl.robot.geometry import Geometry
 from appl.robot.jackal import Jackal, JackalConfig, RobotState
 from appl.robot.laser import Laser, LaserConfig, scan_points
@@ -63,41 +64,6 @@ class EpisodeResult:
         return {"world": self.world, "seed": self.seed, "outcome": self.outcome, "time": round(self.time, 3),
                 "path_length": round(self.path_length, 3), "recoveries": self.n_recoveries,
                 "aborted": self.aborted, "wall_time": round(self.wall_time, 4)}
-
-
-def _plan_from_closest(plan: np.ndarray, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
-    """The plan from its point closest to (x, y), and the arc length along it from that point."""
-    i0 = int(np.argmin(np.hypot(plan[:, 0] - x, plan[:, 1] - y)))
-    pts = plan[i0:]
-    return pts, np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1])))])
-
-
-def local_goal_angle(plan: np.ndarray | None, pose: np.ndarray, goal: tuple[float, float], lookahead: float) -> float:
-    """Angle, in the robot frame, of the point `lookahead` metres ahead along the global plan (the goal if no plan)."""
-    x, y, yaw = pose
-    target = goal
-    if plan is not None and len(plan) > 1:
-        pts, acc = _plan_from_closest(plan, x, y)
-        k = min(int(np.searchsorted(acc, lookahead)), len(pts) - 1)
-        target = (pts[k, 0], pts[k, 1])
-    a = math.atan2(target[1] - y, target[0] - x) - yaw
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def plan_ahead(plan: np.ndarray | None, pose: np.ndarray, n: int = 10, spacing: float = 0.2) -> np.ndarray | None:
-    """The global plan from its point closest to the robot, resampled every `spacing` m (the first point one
-    spacing ahead), in the robot frame: (<= n, 2). None without a plan."""
-    if plan is None or len(plan) < 2:
-        return None
-    x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
-    pts, acc = _plan_from_closest(plan, x, y)
-    s = spacing * np.arange(1, n + 1)
-    s = s[s <= acc[-1]]
-    if len(s) == 0:
-        return None
-    px, py = np.interp(s, acc, pts[:, 0]) - x, np.interp(s, acc, pts[:, 1]) - y
-    c, sn = math.cos(yaw), math.sin(yaw)
-    return np.stack([c * px + sn * py, -sn * px + c * py], axis=1)
 
 
 class Simulation:
@@ -167,10 +133,8 @@ class Simulation:
 
     def observe(self) -> MetaObservation:
         s = self.robot.state
-        pose = self.pose()
-        angle = local_goal_angle(self.nav.plan, pose, self.world.goal, self.cfg.local_goal_lookahead)
-        return MetaObservation(self.t, self.sense(), self.angles, pose, np.array([s.v, s.w]),
-                               np.array(self.world.goal), angle, self.nav.theta.copy(), plan_ahead(self.nav.plan, pose))
+        return meta_observation(self.t, self.sense(), self.angles, self.pose(), (s.v, s.w), self.world.goal,
+                                self.nav.plan, self.nav.theta, self.cfg.local_goal_lookahead)
 
     def set_params(self, theta: np.ndarray) -> np.ndarray:
         """dynamic_reconfigure of the stack; whatever comes in is clipped into Theta."""

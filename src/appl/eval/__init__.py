@@ -1,7 +1,6 @@
 """Evaluation harness: policies x worlds x trials in parallel (local processes or Ray), statistics as in the
 APPL papers' tables, Markdown/PNG reports, and the `appl evaluate|report|compare` commands."""
 
-from appl.eval.policyspec import PolicySpec, build_policy, fixed_spec, parse_policy_arg, register_policy_kind
 from appl.eval.protocols import (
     PROTOCOLS,
     EvalError,
@@ -13,6 +12,7 @@ from appl.eval.protocols import (
 )
 from appl.eval.runner import COLUMNS, evaluate, read_rows, trial_seed
 from appl.eval.stats import normalised_times, relative_improvement, summarize, welch, worse_matrix
+from appl.policies.registry import PolicySpec, build_policy, fixed_spec, parse_policy_arg, register_policy_kind
 
 __all__ = [
     "COLUMNS", "PROTOCOLS", "EvalError", "PolicySpec", "Protocol", "barn_score", "build_policy", "episode_config",

@@ -20,12 +20,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from appl.episode.runner import EpisodeConfig
+from appl.errors import ApplError
 
 START_GOALS = ("challenge", "applr")
 OUTCOMES = ("success", "collision", "timeout")
 
 
-class EvalError(ValueError):
+class EvalError(ApplError):
     """Bad input to the evaluation harness. The message names the problem and the fix."""
 
 

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from appl.eval.policyspec import PolicySpec, build_policy
 from appl.eval.protocols import EvalError, Protocol, episode_config
 from appl.eval.runner import SEED_RULE, load_config, read_rows, write_parquet
 from appl.eval.stats import (
@@ -21,6 +20,7 @@ from appl.eval.stats import (
     summarize,
 )
 from appl.meta import write_json_atomic, write_text_atomic
+from appl.policies.registry import PolicySpec, build_policy
 
 COLOURS = {"better": "tab:green", "worse": "tab:red", "n.s.": "0.6"}
 
@@ -344,3 +344,15 @@ def compare_runs(run_a: str | Path, run_b: str | Path, alpha: float = 0.05, echo
     if echo:
         print(text)
     return text
+
+
+def print_policy_table(run: Path) -> None:
+    """One line per policy of a run folder's summary: outcome rates, mean trial time, score."""
+    import json
+
+    summary = json.loads((run / "summary.json").read_text())
+    for e in summary["policy_table"]:
+        print(f"  {e['policy']:<20} success {100 * e['success_rate']:5.1f}%"
+              f"  collision {100 * e['collision_rate']:5.1f}%  timeout {100 * e['timeout_rate']:5.1f}%"
+              f"  mean trial time {e['mean_time']:7.2f} s"
+              f"  score {e['mean_score']:.4f}")

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from appl.eval.policyspec import PolicySpec, build_policy
 from appl.eval.protocols import (
     OUTCOMES,
     EvalError,
@@ -47,6 +46,7 @@ from appl.eval.protocols import (
 )
 from appl.eval.protocols import worlds_for as _worlds_for
 from appl.meta import run_record, spawn_pool_possible, to_jsonable, write_json_atomic, write_text_atomic
+from appl.policies.registry import PolicySpec, build_policy
 
 COLUMNS = ("policy", "world", "world_index", "trial", "seed", "outcome", "time", "trial_time", "path_length",
            "recoveries", "score", "wall_time")

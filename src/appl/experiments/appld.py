@@ -21,7 +21,6 @@ import numpy as np
 
 from appl.datasets.interaction import Segment
 from appl.episode.runner import EpisodeConfig, run_episode
-from appl.eval.policyspec import PolicySpec, build_policy, file_spec, fixed_spec
 from appl.eval.protocols import Protocol, episode_config, get_protocol
 from appl.eval.report import load_run, write_report
 from appl.eval.runner import evaluate_or_set_aside, trial_seed
@@ -33,6 +32,7 @@ from appl.learners.bc import EXPERIMENT_CMA_ITERS, LEGACY_BC_SPACE, CMAConfig, c
 from appl.meta import write_json_atomic
 from appl.nav.params import bc_space as bc_space_of
 from appl.policies.library import ParameterLibraryPolicy
+from appl.policies.registry import PolicySpec, build_policy, file_spec, fixed_spec
 from appl.world.courses import load_course, make_course, time_in_regions
 from appl.world.world import World
 

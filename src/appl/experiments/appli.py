@@ -36,7 +36,6 @@ import numpy as np
 
 from appl.datasets.interaction import InteractionDataset, Segment, sub_segment
 from appl.episode.runner import EpisodeConfig
-from appl.eval.policyspec import PolicySpec, file_spec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import load_run, write_report
 from appl.eval.runner import evaluate_or_set_aside
@@ -49,6 +48,7 @@ from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig, saved_settings
 from appl.meta import write_json_atomic
 from appl.policies.base import FixedPolicy
 from appl.policies.library import ParameterLibraryPolicy
+from appl.policies.registry import PolicySpec, file_spec, fixed_spec
 from appl.world.courses import COURSES, make_course, region_track
 from appl.world.registry import resolve_worlds
 from appl.world.world import World, WorldError

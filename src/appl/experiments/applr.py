@@ -14,21 +14,25 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from appl.eval.policyspec import file_spec, fixed_spec
 from appl.eval.protocols import get_protocol
 from appl.eval.report import write_report
 from appl.eval.runner import evaluate_or_set_aside
+from appl.policies.registry import file_spec, fixed_spec
 
 
 def run_applr_experiment(out: Path, policy: str | None = None, trials: int = 40, steps: int = 40_000,
                          quick: bool = False, workers: int | None = None, barn_root=None) -> Path:
+    from appl.envs.meta_env import MetaEnvConfig
+    from appl.episode.runner import EpisodeConfig
     from appl.learners.applr import APPLRConfig, train_applr
 
     out = Path(out)
     if policy is None:
         if quick:
-            cfg = APPLRConfig(worlds="gen:2", total_steps=200, period=1.0, time_limit=10.0, success_y=None,
-                              learning_starts=50, batch_size=32, checkpoint_every=100, net_arch=(64, 64))
+            env = MetaEnvConfig(worlds="gen:2", period=1.0, progress_axis="y", collision_penalty=35.0,
+                                episode=EpisodeConfig(time_limit=10.0))
+            cfg = APPLRConfig(env=env, total_steps=200, learning_starts=50, batch_size=32, checkpoint_every=100,
+                              net_arch=(64, 64))
         else:
             cfg = APPLRConfig(total_steps=steps)
         policy = str(train_applr(cfg, out / "train", barn_root=barn_root))

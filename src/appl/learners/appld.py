@@ -22,8 +22,9 @@ import numpy as np
 from appl.datasets.interaction import Segment, sub_segment
 from appl.learners.bc import DEFAULT_BC_SPACE, CMAConfig, clone_parameters
 from appl.learners.champ import ChampParams, champ, segment_ruptures
-from appl.learners.context import appld_features, appld_mlp, seeded, train_classifier
+from appl.learners.context import seeded, train_classifier
 from appl.nav.params import bc_space
+from appl.policies.context import appld_features, appld_mlp
 from appl.policies.library import ParameterLibraryPolicy
 
 

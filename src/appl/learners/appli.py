@@ -20,16 +20,9 @@ import numpy as np
 
 from appl.datasets.interaction import ARRAYS, Segment
 from appl.learners.bc import DEFAULT_BC_SPACE, LEGACY_BC_SPACE, CMAConfig, clone_parameters
-from appl.learners.context import (
-    APPLI_BEAMS,
-    ConvScanNet,
-    ScanAugment,
-    appli_features,
-    seeded,
-    train_classifier,
-    translate_scans,
-)
+from appl.learners.context import ScanAugment, seeded, train_classifier, translate_scans
 from appl.nav.params import bc_space
+from appl.policies.context import APPLI_BEAMS, ConvScanNet, appli_features
 from appl.policies.library import ParameterLibraryPolicy
 
 

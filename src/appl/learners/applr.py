@@ -7,18 +7,17 @@ sigma starts at 0.5 and decays linearly to 0.02 (the seed: over 4 M steps; here 
 the run, since our runs are shorter), then stays there.
 
 Parameters (APPLRConfig):
-  worlds             training worlds (seed: the 250 BARN training worlds with the APPLR start/goal)
+  env                the meta-environment: training worlds (seed: the 250 BARN training worlds with the APPLR
+                     start/goal), period (seed: 2 s), reward weights, collision penalty, time limit, success line
   total_steps        meta-steps (transitions) to collect
-  n_envs             parallel environments (subprocesses; default: all cores)
-  period             seconds of navigation per meta-step (seed: 2 s; released code: 1 s)
-  time_limit, success_y, c_f, c_p, c_c, progress_axis: the meta-environment (seed Sec. 7 defaults)
-  collision_penalty  extra cost of a crash (see MetaEnvConfig; 0 reproduces the seed's reward exactly)
-  net_arch           hidden layers of actor and critics (2 x 256: ~9 s per 1000 updates on this CPU vs ~32 s
-                     for the seed's 3 x 512, and the scan is only 720 numbers)
+  n_envs             parallel environments (subprocesses; 0 = all cores)
+  net_arch           hidden layers of actor and critics
   learning_rate, gamma, tau, batch_size, buffer_size, learning_starts, policy_delay, target_policy_noise,
-  target_noise_clip, n_steps (n-step returns as in the released code), gradient_steps per collected step
+  target_noise_clip: TD3's settings; n_steps: n-step returns, as in the released code;
+  gradient_steps: updates per collected step
   sigma_start, sigma_end, noise_decay_fraction: the exploration schedule
   checkpoint_every   steps between checkpoints (model, replay buffer and schedule state; `resume=True` continues)
+  seed               seeds the networks, the exploration and the environments
 """
 
 from __future__ import annotations
@@ -31,22 +30,24 @@ from pathlib import Path
 
 import numpy as np
 
+from appl.config import ConfigError, differences
+from appl.envs.meta_env import MetaEnvConfig
+from appl.episode.runner import EpisodeConfig
 from appl.meta import run_record, write_json_atomic
+
+
+def _applr_env() -> MetaEnvConfig:
+    """The seed's BARN training set-up: APPLR start/goal, success past y = 10 m, 50 s, progress along +y, and a
+    crash priced like a failed trial ((50 s + 20 s) / 2 s)."""
+    return MetaEnvConfig(worlds="barn:train@applr", period=2.0, progress_axis="y", collision_penalty=35.0,
+                         episode=EpisodeConfig(time_limit=50.0, success_y=10.0))
 
 
 @dataclass
 class APPLRConfig:
-    worlds: str = "barn:train@applr"
+    env: MetaEnvConfig = field(default_factory=_applr_env)
     total_steps: int = 50_000
-    n_envs: int = 0  # 0 = os.cpu_count()
-    period: float = 2.0
-    time_limit: float = 50.0
-    success_y: float | None = 10.0
-    c_f: float = 1.0
-    c_p: float = 1.0
-    c_c: float = 0.1
-    progress_axis: str = "y"
-    collision_penalty: float = 35.0  # (50 s + 20 s) / 2 s: a crash costs what a failed trial costs (meta_env)
+    n_envs: int = 0
     net_arch: tuple[int, ...] = (256, 256)
     learning_rate: float = 3e-4
     gamma: float = 0.95
@@ -64,7 +65,6 @@ class APPLRConfig:
     noise_decay_fraction: float = 0.8
     checkpoint_every: int = 5000
     seed: int = 0
-    extra: dict = field(default_factory=dict)
 
     def sigma(self, step: int) -> float:
         decay = max(1.0, self.noise_decay_fraction * self.total_steps)
@@ -76,12 +76,9 @@ def _make_env(cfg: APPLRConfig, rank: int, barn_root, log_dir: str):
     def thunk():
         from stable_baselines3.common.monitor import Monitor
 
-        from appl.envs.meta_env import MetaEnvConfig, MetaNavEnv
+        from appl.envs.meta_env import MetaNavEnv
 
-        mcfg = MetaEnvConfig(worlds=cfg.worlds, period=cfg.period, time_limit=cfg.time_limit,
-                             success_y=cfg.success_y, c_f=cfg.c_f, c_p=cfg.c_p, c_c=cfg.c_c,
-                             progress_axis=cfg.progress_axis, collision_penalty=cfg.collision_penalty)
-        env = MetaNavEnv(mcfg, barn_root=barn_root)
+        env = MetaNavEnv(cfg.env, barn_root=barn_root)
         env.reset(seed=cfg.seed * 1000 + rank)
         return Monitor(env, os.path.join(log_dir, f"monitor_{rank}"), info_keywords=("outcome", "episode_time"))
 
@@ -119,11 +116,10 @@ def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_roo
     cfg_path = out / "config.json"
     if resume and ckpt.exists() and cfg_path.exists():
         saved = json.loads(cfg_path.read_text())["applr"]
-        cur = json.loads(json.dumps(asdict(cfg)))
-        diff = {k for k in cur if k not in ("total_steps", "checkpoint_every") and saved.get(k) != cur[k]}
+        diff = differences(saved, cfg, ignore=("total_steps", "checkpoint_every"))
         if diff:
-            raise ValueError(f"{out} holds a run with other settings ({sorted(diff)}); use another --out or "
-                             "--no-resume")
+            raise ConfigError(f"{out} holds a run with other settings ({', '.join(diff)}); use another --out or "
+                              "--no-resume")
     write_json_atomic(cfg_path, {"applr": asdict(cfg), **run_record(asdict(cfg), {"seed": cfg.seed})})
 
     envs = [_make_env(cfg, i, barn_root, str(out)) for i in range(n_envs)]
@@ -205,7 +201,9 @@ def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_roo
     wall = wall_before + time.time() - t_start
     meta = {"algorithm": "TD3 (stable-baselines3)", "steps": int(model.num_timesteps), "wall_seconds": wall,
             "config": asdict(cfg), "command": run_record(None, None)["command"]}
-    policy = NeuralPolicy(net, APPL_SPACE, 2.0, 720, 1.0, cfg.net_arch, meta, name="applr")
+    ep = cfg.env.episode
+    policy = NeuralPolicy(net, APPL_SPACE, cfg.env.scan_cap, ep.laser.beams, ep.local_goal_lookahead, cfg.net_arch,
+                          meta, name="applr")
     policy.save(out / "policy.pt")
     plot_learning_curve(out)
     return out / "policy.pt"
@@ -280,5 +278,8 @@ def export_policy(run_dir: str | Path, out: str | Path | None = None) -> Path:
     state = json.loads((run_dir / "state.json").read_text()) if (run_dir / "state.json").exists() else {}
     meta = {"algorithm": "TD3 (stable-baselines3)", "steps": int(model.num_timesteps),
             "wall_seconds": state.get("wall_seconds"), "config": cfg, "exported_from": str(ckpt)}
-    policy = NeuralPolicy(net, APPL_SPACE, 2.0, 720, 1.0, tuple(cfg["net_arch"]), meta, name="applr")
+    env = cfg.get("env", {})  # runs saved before the env section existed used the defaults below
+    policy = NeuralPolicy(net, APPL_SPACE, env.get("scan_cap", 2.0), env.get("episode", {}).get("laser", {}).get(
+        "beams", 720), env.get("episode", {}).get("local_goal_lookahead", 1.0), tuple(cfg["net_arch"]), meta,
+        name="applr")
     return policy.save(out or run_dir / "policy.pt")

@@ -77,8 +77,9 @@ def bc_loss(seg: Segment, theta: np.ndarray, space: ParamSpace = APPL_SPACE, h: 
 # generations per context in the experiments (`appl experiment ... --cma-iters`), see the module docstring
 EXPERIMENT_CMA_ITERS = 40
 
-# the box behaviour cloning searches by default: the authors' bounds (Part B 2.5)
-DEFAULT_BC_SPACE = "appld8"
+# the box behaviour cloning searches by default: the authors' bounds with at least 4 angular samples
+# (nav/params.py APPLD_BC_VT4_SPACE); "appld8" is the authors' box exactly
+DEFAULT_BC_SPACE = "appld8-vt4"
 
 # the box every library was cloned in before the box was a setting (APPLR's ranges): saved settings without
 # "bc_space" mean it

@@ -284,13 +284,23 @@ class Costmap2D:
         self.set_inflation_radius(cfg.inflation_radius)
 
     # ---------------------------------------------------------------------------------------------- config
-    def set_inflation_radius(self, radius: float) -> None:
-        """dynamic_reconfigure of inflater_layer/inflation_radius: re-inflates the whole map."""
-        self.cfg.inflation_radius = float(radius)
-        self.kernel = inflation_kernel(radius, self.res, self.inscribed_radius, self.cfg.cost_scaling_factor)
+    def set_inflation(self, inflation_radius: float | None = None, cost_scaling_factor: float | None = None,
+                      force: bool = False) -> None:
+        """dynamic_reconfigure of inflater_layer: a changed inflation_radius or cost_scaling_factor (or `force`)
+        re-inflates the whole map; unchanged values do nothing."""
+        radius = self.cfg.inflation_radius if inflation_radius is None else float(inflation_radius)
+        csf = self.cfg.cost_scaling_factor if cost_scaling_factor is None else float(cost_scaling_factor)
+        if not force and radius == self.cfg.inflation_radius and csf == self.cfg.cost_scaling_factor:
+            return
+        self.cfg.inflation_radius, self.cfg.cost_scaling_factor = radius, csf
+        self.kernel = inflation_kernel(radius, self.res, self.inscribed_radius, csf)
         self.kernel_radius = (self.kernel.shape[0] - 1) // 2
         _inflate(self.obstacles, self.costs, self.kernel, 0, self.nx, 0, self.ny)
         self.version += 1
+
+    def set_inflation_radius(self, radius: float) -> None:
+        """dynamic_reconfigure of inflater_layer/inflation_radius: re-inflates the whole map."""
+        self.set_inflation(inflation_radius=radius, force=True)
 
     # ---------------------------------------------------------------------------------------------- coords
     def world_to_map(self, wx: float, wy: float) -> tuple[int, int] | None:

@@ -168,19 +168,19 @@ class NavigationStack:
 
     # --------------------------------------------------------------------------------------- parameters
     def set_params(self, theta: np.ndarray | dict) -> np.ndarray:
-        """dynamic_reconfigure: validate against the space (clip silently), apply, re-inflate if needed."""
+        """dynamic_reconfigure: validate against the space (clip silently), then route each value to the
+        component its Param declares (the planner, or the inflation layer of one or both costmaps)."""
         vec = self.space.validate(theta, on_out_of_bounds="clip")
-        values = dict(zip(self.space.names, vec))
-        p = self.params
-        for name in ("max_vel_x", "max_vel_theta", "occdist_scale", "pdist_scale", "gdist_scale"):
-            if name in values:
-                setattr(p, name, float(values[name]))
-        for name in ("vx_samples", "vtheta_samples"):
-            if name in values:
-                setattr(p, name, max(1, int(values[name])))
-        if "inflation_radius" in values and values["inflation_radius"] != self.local.cfg.inflation_radius:
-            self.local.set_inflation_radius(values["inflation_radius"])
-            self.global_.set_inflation_radius(values["inflation_radius"])
+        inflation: dict[str, dict[str, float]] = {}
+        for p, value in zip(self.space.params, vec):
+            if p.component == "planner":
+                setattr(self.params, p.name, max(1, int(value)) if p.integer else float(value))
+            else:
+                maps = ("local", "global") if p.component == "inflation" else (p.component.split("_")[0],)
+                for m in maps:
+                    inflation.setdefault(m, {})[p.name] = float(value)
+        for m, values in inflation.items():
+            (self.local if m == "local" else self.global_).set_inflation(**values)
         self.theta = vec
         return vec
 

@@ -14,13 +14,17 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Literal
 
 import numpy as np
 
+from appl.errors import ApplError
+from appl.nav.costmap import CostmapConfig
+from appl.nav.trajectory_planner import PlannerParams
 
-class ParamError(ValueError):
+
+class ParamError(ApplError):
     """A parameter set does not fit its space. The message names the parameter and the fix."""
 
 
@@ -28,20 +32,59 @@ class ParamClipWarning(UserWarning):
     """A parameter value was outside its bounds and was clipped."""
 
 
+#: What each component of the stack lets a parameter set through dynamic_reconfigure, and the ROS namespace(s)
+#: it lives in. "inflation" is the inflater_layer of both costmaps (APPL sets them together).
+ROUTES: dict[str, tuple[str, ...]] = {
+    "planner": tuple(f.name for f in fields(PlannerParams)),
+    "inflation": ("inflation_radius", "cost_scaling_factor"),
+    "local_inflation": ("inflation_radius", "cost_scaling_factor"),
+    "global_inflation": ("inflation_radius", "cost_scaling_factor"),
+}
+ROS_NAMESPACES: dict[str, tuple[str, ...]] = {
+    "planner": ("TrajectoryPlannerROS",),
+    "inflation": ("local_costmap/inflater_layer", "global_costmap/inflater_layer"),
+    "local_inflation": ("local_costmap/inflater_layer",),
+    "global_inflation": ("global_costmap/inflater_layer",),
+}
+
+
+def jackal_default(name: str, component: str = "planner") -> float:
+    """The Jackal's shipped value of a routable parameter: the stack's own defaults (PlannerParams for the
+    planner, CostmapConfig for the inflation layers) are the one place they are written."""
+    source = PlannerParams() if component == "planner" else CostmapConfig()
+    return float(getattr(source, name))
+
+
+def routable() -> str:
+    return "; ".join(f"{c}: {', '.join(names)}" for c, names in ROUTES.items())
+
+
 @dataclass(frozen=True)
 class Param:
+    """One tunable parameter: its bounds, the component of the stack it sets (a key of ROUTES) and its default
+    (None = the Jackal's shipped value); `ros_name` is its name in ROS when it differs (pdist_scale ->
+    path_distance_bias)."""
+
     name: str
     low: float
     high: float
-    default: float
+    default: float | None = None
     integer: bool = False
-    ros_namespace: str = "TrajectoryPlannerROS"  # where the value lives in a ROS parameter YAML
-    ros_name: str | None = None  # the name there, when it differs (pdist_scale -> path_distance_bias)
+    component: str = "planner"
+    ros_name: str | None = None
 
     def __post_init__(self) -> None:
+        if self.component not in ROUTES:
+            raise ParamError(f"parameter {self.name!r}: unknown component {self.component!r}; the stack has "
+                             f"{', '.join(ROUTES)}")
+        if self.name not in ROUTES[self.component]:
+            raise ParamError(f"parameter {self.name!r} cannot be routed to the {self.component}; routable "
+                             f"parameters: {routable()}")
         if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low <= self.high):
             raise ParamError(f"parameter {self.name!r}: bounds must be finite with low <= high "
                              f"(got {self.low}, {self.high})")
+        if self.default is None:
+            object.__setattr__(self, "default", jackal_default(self.name, self.component))
         if not self.low <= self.default <= self.high:
             raise ParamError(f"parameter {self.name!r}: default {self.default} is outside [{self.low}, {self.high}]")
 
@@ -161,9 +204,7 @@ class ParamSpace:
         groups: dict[str, dict[str, float | int]] = {}
         for p, v in zip(self.params, vec):
             val: float | int = int(v) if p.integer else round(float(v), 6)
-            targets = ([f"local_costmap/{p.ros_namespace}", f"global_costmap/{p.ros_namespace}"]
-                       if p.ros_namespace == "inflater_layer" else [p.ros_namespace])
-            for t in targets:
+            for t in ROS_NAMESPACES[p.component]:
                 groups.setdefault(t, {})[p.ros_name or p.name] = val
                 if (p.ros_name or p.name) == "max_vel_theta":  # APPL also sets min_vel_theta = -max_vel_theta
                     groups[t]["min_vel_theta"] = -val
@@ -177,19 +218,18 @@ class ParamSpace:
         return "\n".join(lines) + "\n"
 
 
-JACKAL_DEFAULTS = (0.5, 1.57, 6, 20, 0.1, 0.75, 1.0, 0.3)
-
-#: The 8-parameter space of the APPL papers, APPLR ranges (range_dict of the released APPLR code).
+#: The 8-parameter space of the APPL papers, APPLR ranges (range_dict of the released APPLR code); defaults are
+#: the Jackal's shipped values.
 APPL_SPACE = ParamSpace(
     (
-        Param("max_vel_x", 0.2, 2.0, 0.5),
-        Param("max_vel_theta", 0.314, 3.14, 1.57),
-        Param("vx_samples", 4, 20, 6, integer=True),
-        Param("vtheta_samples", 4, 60, 20, integer=True),
-        Param("occdist_scale", 0.05, 1.0, 0.1),
-        Param("pdist_scale", 0.1, 1.5, 0.75, ros_name="path_distance_bias"),
-        Param("gdist_scale", 0.1, 2.0, 1.0, ros_name="goal_distance_bias"),
-        Param("inflation_radius", 0.01, 0.5, 0.3, ros_namespace="inflater_layer"),
+        Param("max_vel_x", 0.2, 2.0),
+        Param("max_vel_theta", 0.314, 3.14),
+        Param("vx_samples", 4, 20, integer=True),
+        Param("vtheta_samples", 4, 60, integer=True),
+        Param("occdist_scale", 0.05, 1.0),
+        Param("pdist_scale", 0.1, 1.5, ros_name="path_distance_bias"),
+        Param("gdist_scale", 0.1, 2.0, ros_name="goal_distance_bias"),
+        Param("inflation_radius", 0.01, 0.5, component="inflation"),
     ),
     name="appl8",
 )
@@ -201,23 +241,23 @@ APPL_SPACE = ParamSpace(
 #: their outputs are clipped to it.
 APPLD_BC_SPACE = ParamSpace(
     (
-        Param("max_vel_x", 0.2, 2.0, 0.5),
-        Param("max_vel_theta", 0.7, 2.2, 1.57),
-        Param("vx_samples", 3, 20, 6, integer=True),
-        Param("vtheta_samples", 3, 60, 20, integer=True),
-        Param("occdist_scale", 0.0, 1.0, 0.1),
-        Param("pdist_scale", 0.0, 1.0, 0.75, ros_name="path_distance_bias"),
-        Param("gdist_scale", 0.0, 1.0, 1.0, ros_name="goal_distance_bias"),
-        Param("inflation_radius", 0.0, 0.5, 0.3, ros_namespace="inflater_layer"),
+        Param("max_vel_x", 0.2, 2.0),
+        Param("max_vel_theta", 0.7, 2.2),
+        Param("vx_samples", 3, 20, integer=True),
+        Param("vtheta_samples", 3, 60, integer=True),
+        Param("occdist_scale", 0.0, 1.0),
+        Param("pdist_scale", 0.0, 1.0, ros_name="path_distance_bias"),
+        Param("gdist_scale", 0.0, 1.0, ros_name="goal_distance_bias"),
+        Param("inflation_radius", 0.0, 0.5, component="inflation"),
     ),
     name="appld8",
 )
 
-#: An option, not the default: the authors' BC box with at least 4 angular samples (APPLR's lower bound). ROS's
-#: forward sampler pairs forward speeds with omega_min + j*d_omega for j < vtheta_samples - 1 and never with
-#: omega_max (ros_navigation_reference, createTrajectories), so with 3 samples a symmetric window offers forward
-#: arcs that turn one way only and the robot cannot correct a drift to that side. 4 is the smallest count with
-#: arcs both ways.
+#: The default box of behaviour cloning: the authors' BC box with at least 4 angular samples (APPLR's lower
+#: bound). ROS's forward sampler pairs forward speeds with omega_min + j*d_omega for j < vtheta_samples - 1 and
+#: never with omega_max (ros_navigation_reference, createTrajectories), so with 3 samples a symmetric window
+#: offers forward arcs that turn one way only and the robot cannot correct a drift to that side. 4 is the
+#: smallest count with arcs both ways. `appld8` keeps the authors' bounds exactly (docs/deviations.md).
 APPLD_BC_VT4_SPACE = ParamSpace(
     tuple(replace(p, low=4) if p.name == "vtheta_samples" else p for p in APPLD_BC_SPACE.params),
     name="appld8-vt4",
@@ -226,20 +266,20 @@ APPLD_BC_VT4_SPACE = ParamSpace(
 #: The 7-parameter space of ros_jackal / the BARN-Challenge APPLR (no occdist_scale), offered as an option.
 ROS_JACKAL_SPACE = ParamSpace(
     (
-        Param("max_vel_x", 0.2, 2.0, 0.5),
-        Param("max_vel_theta", 0.314, 3.14, 1.57),
-        Param("vx_samples", 4, 12, 6, integer=True),
-        Param("vtheta_samples", 8, 40, 20, integer=True),
-        Param("pdist_scale", 0.1, 1.5, 0.75, ros_name="path_distance_bias"),
-        Param("gdist_scale", 0.1, 2.0, 1.0, ros_name="goal_distance_bias"),
-        Param("inflation_radius", 0.1, 0.6, 0.3, ros_namespace="inflater_layer"),
+        Param("max_vel_x", 0.2, 2.0),
+        Param("max_vel_theta", 0.314, 3.14),
+        Param("vx_samples", 4, 12, integer=True),
+        Param("vtheta_samples", 8, 40, integer=True),
+        Param("pdist_scale", 0.1, 1.5, ros_name="path_distance_bias"),
+        Param("gdist_scale", 0.1, 2.0, ros_name="goal_distance_bias"),
+        Param("inflation_radius", 0.1, 0.6, component="inflation"),
     ),
     name="ros_jackal7",
 )
 
 SPACES = {s.name: s for s in (APPL_SPACE, APPLD_BC_SPACE, APPLD_BC_VT4_SPACE, ROS_JACKAL_SPACE)}
 #: the 8-parameter boxes behaviour cloning offers (`appl experiment --bc-space`), the default first
-BC_SPACE_NAMES = (APPLD_BC_SPACE.name, APPL_SPACE.name, APPLD_BC_VT4_SPACE.name)
+BC_SPACE_NAMES = (APPLD_BC_VT4_SPACE.name, APPLD_BC_SPACE.name, APPL_SPACE.name)
 
 
 def bc_space(name: str) -> ParamSpace:

@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from appl.learners.context import (
+from appl.nav.params import ParamSpace
+from appl.policies.base import MetaObservation
+from appl.policies.context import (
     APPLI_BEAMS,
     ConvScanNet,
     ModeFilter,
@@ -27,9 +29,7 @@ from appl.learners.context import (
     confident_context,
     path_bearing_ok,
 )
-from appl.nav.params import ParamError, ParamSpace
-from appl.policies.base import MetaObservation
-from appl.policies.neural import FORMAT, VERSION, save_blob, space_from_dict, space_to_dict
+from appl.policies.files import FORMAT, VERSION, check_space, read_blob, save_blob, space_to_dict
 
 
 class ParameterLibraryPolicy:
@@ -91,21 +91,8 @@ class ParameterLibraryPolicy:
 
     @classmethod
     def load(cls, path: str | Path, space: ParamSpace | None = None) -> ParameterLibraryPolicy:
-        path = Path(path)
-        try:
-            blob = torch.load(path, map_location="cpu", weights_only=False)
-        except FileNotFoundError:
-            raise ParamError(f"policy file {str(path)!r} not found") from None
-        except Exception as exc:
-            raise ParamError(f"policy file {str(path)!r} is not a readable appl policy ({exc})") from None
-        if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("kind") != "library":
-            raise ParamError(f"{str(path)!r} is not an appl parameter-library policy")
-        if blob.get("version", 0) > VERSION:
-            raise ParamError(f"{str(path)!r} has version {blob['version']}, newer than this appl; upgrade appl")
-        file_space = space_from_dict(blob["space"])
-        if space is not None and space_to_dict(space)["params"] != blob["space"]["params"]:
-            raise ParamError(f"{str(path)!r} was made for parameter space {list(file_space.names)}, "
-                             f"not {list(space.names)}")
+        blob = read_blob(path, "library")
+        file_space = check_space(path, blob, space)
         c = blob["classifier"]
         if c["arch"] in ("mlp", "mlp-std"):
             net = appld_mlp(c["n_in"], c["k"], standardize=c["arch"] == "mlp-std")
@@ -114,5 +101,5 @@ class ParameterLibraryPolicy:
         net.load_state_dict(c["state_dict"])
         lib = {int(k): np.array(v) for k, v in blob["library"].items()}
         return cls(blob["variant"], lib, net, file_space, blob["window"], blob["epsilon_u"], blob.get("meta"),
-                   name=path.stem, path_check=blob.get("path_check", False))
+                   name=Path(path).stem, path_check=blob.get("path_check", False))
 

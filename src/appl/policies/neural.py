@@ -9,37 +9,16 @@ Loading a file made for another Theta is an error that names the difference.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from appl.envs.meta_env import encode_observation
-from appl.meta import write_bytes_atomic
-from appl.nav.params import APPL_SPACE, Param, ParamError, ParamSpace
+from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.base import MetaObservation
-
-FORMAT = "appl-policy"
-VERSION = 1
-
-
-def save_blob(blob: dict, path: str | Path) -> Path:
-    """torch.save a policy dict atomically."""
-    buf = io.BytesIO()
-    torch.save(blob, buf)
-    return write_bytes_atomic(path, buf.getvalue())
-
-
-def space_to_dict(space: ParamSpace) -> dict:
-    return {"name": space.name, "params": [
-        {"name": p.name, "low": p.low, "high": p.high, "default": p.default, "integer": p.integer,
-         "ros_namespace": p.ros_namespace, "ros_name": p.ros_name} for p in space.params]}
-
-
-def space_from_dict(d: dict) -> ParamSpace:
-    return ParamSpace(tuple(Param(**p) for p in d["params"]), name=d.get("name", "custom"))
+from appl.policies.files import FORMAT, VERSION, check_space, read_blob, save_blob, space_to_dict
+from appl.policies.observation import encode_observation
 
 
 def mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
@@ -93,26 +72,11 @@ class NeuralPolicy:
     @classmethod
     def load(cls, path: str | Path, space: ParamSpace | None = None) -> NeuralPolicy:
         """Load a policy file; `space` (if given) must be the Theta the file was made for."""
-        path = Path(path)
-        if not path.exists():
-            raise ParamError(f"policy file {str(path)!r} not found")
-        try:
-            blob = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as exc:  # a truncated or foreign file
-            raise ParamError(f"policy file {str(path)!r} is not a readable appl policy ({exc})") from None
-        if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-            raise ParamError(f"{str(path)!r} is not an appl policy file (format {FORMAT!r} expected)")
-        if blob.get("version", 0) > VERSION:
-            raise ParamError(f"{str(path)!r} has version {blob['version']}, newer than this appl supports "
-                             f"({VERSION}); upgrade appl")
-        file_space = space_from_dict(blob["space"])
-        if space is not None and space_to_dict(space)["params"] != blob["space"]["params"]:
-            raise ParamError(f"{str(path)!r} was made for parameter space {file_space.name!r} "
-                             f"{list(file_space.names)}, not {space.name!r} {list(space.names)} (bounds or names "
-                             "differ); load it with its own space or retrain")
+        blob = read_blob(path, "neural")
+        file_space = check_space(path, blob, space)
         obs = blob["obs"]
         arch = tuple(blob["arch"])
         net = mlp(obs["beams"] + 1 + file_space.dim, arch, file_space.dim)
         net.load_state_dict(blob["state_dict"])
         return cls(net, file_space, obs["scan_cap"], obs["beams"], obs["local_goal_lookahead"], arch,
-                   blob.get("meta", {}), name=path.stem)
+                   blob.get("meta", {}), name=Path(path).stem)

@@ -12,8 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from appl.errors import ApplError
 
-class WorldError(ValueError):
+
+class WorldError(ApplError):
     """A world is malformed or unsolvable. The message names the problem and the fix."""
 
 

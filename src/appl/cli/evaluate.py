@@ -1,8 +1,4 @@
-"""`appl evaluate`, `appl report`, `appl compare`: the evaluation harness on the command line.
-
-Hook (in appl.cli.build_parser): `from appl.eval.cli_eval import add_eval_commands; add_eval_commands(sub)`.
-The commands print EvalError themselves (one line, exit status 2), so they work before appl.cli.main catches it.
-"""
+"""`appl evaluate`, `appl report`, `appl compare`: the evaluation harness on the command line."""
 
 from __future__ import annotations
 
@@ -13,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from appl.eval.protocols import EvalError, get_protocol, list_protocols
+from appl.eval.report import print_policy_table
 
 POLICY_SYNTAX = """policy syntax (--policy, repeatable; names must be unique):
   default                        the Jackal defaults, named "default"
@@ -54,9 +51,9 @@ def _guard(name: str, func: Callable[[argparse.Namespace], int]) -> Callable[[ar
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from appl.eval.policyspec import parse_policy_arg
     from appl.eval.report import write_report
     from appl.eval.runner import evaluate
+    from appl.policies.registry import parse_policy_arg
 
     protocol = get_protocol(args.protocol)
     changes = {}
@@ -77,19 +74,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if not args.no_report:
         report = write_report(run, baseline=args.baseline, gallery=args.gallery, barn_root=args.barn)
         print(f"report: {report}")
-    _print_table(run)
+    print_policy_table(run)
     return 0
-
-
-def _print_table(run: Path) -> None:
-    import json
-
-    summary = json.loads((run / "summary.json").read_text())
-    for e in summary["policy_table"]:
-        print(f"  {e['policy']:<20} success {100 * e['success_rate']:5.1f}%"
-              f"  collision {100 * e['collision_rate']:5.1f}%  timeout {100 * e['timeout_rate']:5.1f}%"
-              f"  mean trial time {e['mean_time']:7.2f} s"
-              f"  score {e['mean_score']:.4f}")
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -98,7 +84,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     path = write_report(args.run_dir, baseline=args.baseline, gallery=args.gallery, alpha=args.alpha,
                         barn_root=args.barn)
     print(f"report: {path}")
-    _print_table(Path(args.run_dir))
+    print_policy_table(Path(args.run_dir))
     return 0
 
 
@@ -136,7 +122,7 @@ def _positive_float(text: str) -> float:
     return v
 
 
-def add_eval_commands(subparsers: argparse._SubParsersAction) -> None:
+def add(subparsers: argparse._SubParsersAction) -> None:
     """Register `evaluate`, `report` and `compare` on an argparse sub-parser collection."""
     raw = argparse.RawDescriptionHelpFormatter
     e = subparsers.add_parser("evaluate", help="evaluate policies on worlds x trials in parallel; rows, stats, report",

@@ -26,9 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from appl.eval.protocols import EvalError
+from appl.errors import ApplError
 from appl.nav.params import APPL_SPACE, SPACES, ParamError, ParamSpace, load_param_file
 from appl.policies.base import FixedPolicy, ParameterPolicy
+
+
+class PolicyError(ApplError):
+    """A policy argument, record or file cannot be used. The message names the problem and the fix."""
+
 
 _NAME = re.compile(r"^[A-Za-z0-9_.+\-]+$")
 PARAM_SUFFIXES = (".yaml", ".yml", ".json")
@@ -49,7 +54,7 @@ class PolicySpec:
         try:
             return cls(str(d["name"]), str(d["kind"]), dict(d.get("data") or {}), d.get("module"))
         except (KeyError, TypeError) as exc:
-            raise EvalError(f"bad policy record {d!r}: needs name, kind and data ({exc})") from None
+            raise PolicyError(f"bad policy record {d!r}: needs name, kind and data ({exc})") from None
 
 
 Builder = Callable[[PolicySpec], ParameterPolicy]
@@ -80,7 +85,7 @@ def _parse_path_arg(name: str, arg: str) -> dict[str, Any]:
     that a resumed evaluation notices a changed file."""
     path = Path(arg).expanduser()
     if not path.is_file():
-        raise EvalError(f"policy {name!r}: file {arg!r} not found; give an existing file (NAME=KIND:FILE)")
+        raise PolicyError(f"policy {name!r}: file {arg!r} not found; give an existing file (NAME=KIND:FILE)")
     return {"path": str(path.resolve()), "sha256": file_digest(path)}
 
 
@@ -99,7 +104,7 @@ def register_policy_kind(kind: str, builder: Builder, parse: ArgParser | None = 
     `file_digest(path) == data["sha256"]` likewise.
     """
     if not kind or not _NAME.match(kind) or kind == "default":
-        raise EvalError(f"policy kind {kind!r}: use a short name of letters, digits, '_' or '-' (not 'default')")
+        raise PolicyError(f"policy kind {kind!r}: use a short name of letters, digits, '_' or '-' (not 'default')")
     _KINDS[kind] = _Kind(builder, parse or _parse_path_arg, help)
 
 
@@ -115,12 +120,12 @@ def build_policy(spec: PolicySpec) -> ParameterPolicy:
         try:  # a fresh worker process: importing the module registers the kind
             importlib.import_module(spec.module)
         except ImportError as exc:
-            raise EvalError(f"policy {spec.name!r}: cannot import {spec.module!r}, which registers kind "
+            raise PolicyError(f"policy {spec.name!r}: cannot import {spec.module!r}, which registers kind "
                             f"{spec.kind!r} ({exc})") from None
         kind = _KINDS.get(spec.kind)
     if kind is None:
-        raise EvalError(f"policy {spec.name!r}: unknown kind {spec.kind!r}; known kinds: {', '.join(_KINDS)} "
-                        "(register new ones with appl.eval.register_policy_kind)")
+        raise PolicyError(f"policy {spec.name!r}: unknown kind {spec.kind!r}; known kinds: {', '.join(_KINDS)} "
+                        "(register new ones with appl.policies.registry.register_policy_kind)")
     return kind.builder(spec)
 
 
@@ -131,7 +136,7 @@ def fixed_spec(name: str, theta: np.ndarray | dict | None = None, space: ParamSp
     try:
         vec = space.validate(space.default if theta is None else theta, "raise")
     except ParamError as exc:
-        raise EvalError(f"policy {name!r}: {exc}") from None
+        raise PolicyError(f"policy {name!r}: {exc}") from None
     return PolicySpec(name, "fixed", {"space": space.name, "theta": [float(v) for v in vec], "source": source,
                                       "params": space.as_dict(vec)})
 
@@ -139,13 +144,13 @@ def fixed_spec(name: str, theta: np.ndarray | dict | None = None, space: ParamSp
 def _build_fixed(spec: PolicySpec) -> ParameterPolicy:
     space_name = spec.data.get("space", APPL_SPACE.name)
     if space_name not in SPACES:
-        raise EvalError(f"policy {spec.name!r}: unknown parameter space {space_name!r}; known: {', '.join(SPACES)}")
+        raise PolicyError(f"policy {spec.name!r}: unknown parameter space {space_name!r}; known: {', '.join(SPACES)}")
     if "theta" not in spec.data:
-        raise EvalError(f"policy {spec.name!r}: a fixed policy needs data['theta'] (a list of parameter values)")
+        raise PolicyError(f"policy {spec.name!r}: a fixed policy needs data['theta'] (a list of parameter values)")
     try:
         return FixedPolicy(np.asarray(spec.data["theta"], dtype=np.float64), SPACES[space_name], name=spec.name)
     except (ParamError, TypeError, ValueError) as exc:
-        raise EvalError(f"policy {spec.name!r}: {exc}") from None
+        raise PolicyError(f"policy {spec.name!r}: {exc}") from None
 
 
 def _overrides(name: str, text: str, space: ParamSpace) -> dict[str, float]:
@@ -156,15 +161,15 @@ def _overrides(name: str, text: str, space: ParamSpace) -> dict[str, float]:
         key, eq, value = item.partition("=")
         key = key.strip()
         if not eq:
-            raise EvalError(f"policy {name!r}: override {item!r} must be NAME=VALUE (e.g. {name}:max_vel_x=1.5)")
+            raise PolicyError(f"policy {name!r}: override {item!r} must be NAME=VALUE (e.g. {name}:max_vel_x=1.5)")
         if key not in space.names:
-            raise EvalError(f"policy {name!r}: unknown parameter {key!r}; known: {', '.join(space.names)}")
+            raise PolicyError(f"policy {name!r}: unknown parameter {key!r}; known: {', '.join(space.names)}")
         try:
             out[key] = float(value)
         except ValueError:
-            raise EvalError(f"policy {name!r}: {key}={value.strip()!r} is not a number") from None
+            raise PolicyError(f"policy {name!r}: {key}={value.strip()!r} is not a number") from None
     if not out:
-        raise EvalError(f"policy {name!r}: empty override list after ':' (e.g. {name}:max_vel_x=1.5)")
+        raise PolicyError(f"policy {name!r}: empty override list after ':' (e.g. {name}:max_vel_x=1.5)")
     return out
 
 
@@ -174,13 +179,13 @@ def _fixed_from(name: str, source: str, overrides: str | None, space: ParamSpace
     else:
         path = Path(source).expanduser()
         if path.suffix.lower() not in PARAM_SUFFIXES:
-            raise EvalError(f"policy {name!r}: {source!r} is neither 'default' nor a parameter file "
+            raise PolicyError(f"policy {name!r}: {source!r} is neither 'default' nor a parameter file "
                             f"({'/'.join(PARAM_SUFFIXES)}); for another policy kind write {name}=KIND:ARG "
                             f"(kinds: {', '.join(_KINDS)})")
         try:
             theta = load_param_file(str(path), space)
         except ParamError as exc:
-            raise EvalError(f"policy {name!r}: {exc}") from None
+            raise PolicyError(f"policy {name!r}: {exc}") from None
         source = str(path.resolve())
     values = dict(zip(space.names, (float(v) for v in theta)))
     if overrides is not None:
@@ -204,7 +209,7 @@ def _split_overrides(text: str) -> tuple[str, str, str | None]:
 
 def _check_name(name: str, arg: str) -> str:
     if not name or not _NAME.match(name):
-        raise EvalError(f"policy name {name!r} in {arg!r}: use letters, digits, '_', '-', '.', '+' "
+        raise PolicyError(f"policy name {name!r} in {arg!r}: use letters, digits, '_', '-', '.', '+' "
                         "(syntax: default | NAME:P=V,... | NAME=FILE | NAME=KIND:ARG)")
     return name
 
@@ -213,7 +218,7 @@ def parse_policy_arg(arg: str, space: ParamSpace = APPL_SPACE) -> PolicySpec:
     """One --policy argument -> PolicySpec (syntax in the module docstring)."""
     text = arg.strip()
     if not text:
-        raise EvalError("empty --policy; e.g. --policy default --policy fast:max_vel_x=1.5")
+        raise PolicyError("empty --policy; e.g. --policy default --policy fast:max_vel_x=1.5")
     if text == "default":
         return fixed_spec("default", None, space)
     name, eq, rest = text.partition("=")
@@ -226,7 +231,7 @@ def parse_policy_arg(arg: str, space: ParamSpace = APPL_SPACE) -> PolicySpec:
         path = Path(text)
         if path.suffix.lower() in PARAM_SUFFIXES:  # FILE
             return _fixed_from(_check_name(path.stem, arg), text, None, space)
-        raise EvalError(f"cannot read --policy {arg!r}: expected default, NAME:P=V,..., NAME=FILE, NAME=KIND:ARG "
+        raise PolicyError(f"cannot read --policy {arg!r}: expected default, NAME:P=V,..., NAME=FILE, NAME=KIND:ARG "
                         "or a parameter FILE (.yaml/.yml/.json)")
     name = _check_name(name.strip(), arg)
     rest = rest.strip()
@@ -236,11 +241,11 @@ def parse_policy_arg(arg: str, space: ParamSpace = APPL_SPACE) -> PolicySpec:
             return PolicySpec(name, "fixed", _parse_fixed(name, karg, space))
         return PolicySpec(name, kind, _KINDS[kind].parse(name, karg), _KINDS[kind].builder.__module__)
     if colon and kind != "default" and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", kind) and "=" not in karg:
-        raise EvalError(f"policy {name!r}: unknown policy kind {kind!r}; known kinds: {', '.join(_KINDS)} "
+        raise PolicyError(f"policy {name!r}: unknown policy kind {kind!r}; known kinds: {', '.join(_KINDS)} "
                         "(learned kinds are registered by their modules with register_policy_kind)")
     src, _, over = _split_overrides(rest)
     if not src:
-        raise EvalError(f"policy {name!r}: nothing after '='; give default, a parameter file or KIND:ARG")
+        raise PolicyError(f"policy {name!r}: nothing after '='; give default, a parameter file or KIND:ARG")
     return _fixed_from(name, src, over, space)
 
 
@@ -260,16 +265,16 @@ def _file_builder(loader: str) -> Builder:
             try:
                 changed = want is not None and file_digest(path) != want
             except OSError as exc:
-                raise EvalError(f"policy {spec.name!r}: cannot read {path} ({exc})") from None
+                raise PolicyError(f"policy {spec.name!r}: cannot read {path} ({exc})") from None
             if changed:
-                raise EvalError(f"policy {spec.name!r}: {path} changed after the evaluation started (sha256 "
+                raise PolicyError(f"policy {spec.name!r}: {path} changed after the evaluation started (sha256 "
                                 f"differs); evaluate it again in a new --out or with --no-resume")
 
         check()
         try:
             pol = getattr(importlib.import_module(mod), cls).load(path)
         except ParamError as exc:
-            raise EvalError(str(exc)) from None
+            raise PolicyError(str(exc)) from None
         check()  # and not replaced while it was read
         pol.name = spec.name
         return pol

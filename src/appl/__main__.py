@@ -1,0 +1,7 @@
+"""`python -m appl` is the `appl` command."""
+
+import sys
+
+from appl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,61 @@
+"""The `appl` command. Subcommands mirror the library, one module each:
+
+  appl demo                     the main job: default planner vs learned parameters on generated worlds
+  appl worlds list|save SPEC    list worlds (barn:test, gen:5, course:appld, a world file, a ROS map ...) or save one
+  appl run WORLD                run one world, save its picture and its log
+  appl params show|export       the parameter space Theta, or a parameter set as a ROS YAML
+  appl bench [--quick]          speed figures of the simulator and the navigation stack
+  appl evaluate|report|compare  evaluation harness: policies x worlds x trials, statistics, reports
+  appl train applr              TD3 in the meta-environment
+  appl record WORLD             drive a world (keyboard or a simulated person) and record it
+  appl experiment NAME          the papers' experiments
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from appl.cli.common import CliError
+
+__all__ = ["CliError", "build_parser", "main"]
+
+#: the command modules, in the order of `appl --help`; each has add(subparsers) and sets func=run
+COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="appl", description="Adaptive Planner Parameter Learning on a fast 2D Jackal "
+                                "simulator with a faithful ROS move_base / TrajectoryPlanner stack.",
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"appl.cli.{name}").add(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    from appl.errors import ApplError
+    from appl.eval.runner import TaskError
+
+    try:
+        return int(args.func(args) or 0)
+    except ApplError as exc:
+        print(f"appl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except TaskError as exc:  # a trial failed in a worker: the message names it (traceback in the worker)
+        print(f"appl {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
