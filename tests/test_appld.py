@@ -195,3 +195,29 @@ def test_context_shares_tool_runs_the_evaluation_trials(learned, tmp_path, capsy
     assert main([path, "gen:seed=1", "--trials", "0"]) == 2
     assert main([str(tmp_path / "missing.pt"), "gen:seed=1"]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_learner_contract_gives_a_policy_with_its_lineage_and_refuses_the_wrong_data(learned):
+    from appl.learners.base import LearnerError, get_learner
+    from appl.policies.base import ParameterPolicy
+    from appl.policies.lineage import segments_digest
+
+    _, seg, _, _ = learned
+    demo = sub_segment(seg, 0, 200)
+    demo.kind = "demonstration"
+    cfg = APPLDConfig(cma=CMAConfig(popsize=4, maxiter=1, workers=1), classifier_epochs=2)
+    policy = get_learner("appld")([demo], cfg, log=lambda *_: None)
+    assert isinstance(policy, ParameterPolicy)
+    lin = policy.meta["lineage"]
+    assert lin["learner"] == "appld" and lin["data"][0]["sha256"] == segments_digest([demo])
+    assert lin["config"]["cma"]["maxiter"] == 1 and lin["seed"] == 0 and "numpy" in lin["versions"]
+    with pytest.raises(LearnerError, match="one demonstration; the data holds 2"):
+        get_learner("appld")([demo, demo], cfg)
+    other = sub_segment(seg, 0, 50)
+    other.kind = "intervention"
+    with pytest.raises(LearnerError, match="APPLD learns from one demonstration; the data holds 0"):
+        get_learner("appld")([other], cfg)
+    with pytest.raises(LearnerError, match="APPLI learns from intervention and observation segments"):
+        get_learner("appli")([demo], None)
+    with pytest.raises(LearnerError, match="unknown learner"):
+        get_learner("appq")

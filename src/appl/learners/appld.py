@@ -15,42 +15,50 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from appl.datasets.interaction import Segment, sub_segment
+from appl.learners.base import LearnerError
 from appl.learners.bc import DEFAULT_BC_SPACE, CMAConfig, clone_parameters
 from appl.learners.champ import ChampParams, champ, segment_ruptures
 from appl.learners.context import seeded, train_classifier
 from appl.nav.params import bc_space
 from appl.policies.context import appld_features, appld_mlp
 from appl.policies.library import ParameterLibraryPolicy
+from appl.policies.lineage import LINEAGE_KEY, data_record, make_lineage
 
 
 @dataclass
 class APPLDConfig:
-    downsample: int = 10  # steps (at 20 Hz) per segmentation sample
-    # var_floor 0.1 on the standardised signal acts as measurement noise: without it a smooth signal is fitted
-    # best by many short near-constant segments. min_seg_len 4 samples (2 s): on course:appld, 10 trials each,
-    # 4 (8 contexts, the gap in three) gave 58.0 +- 3.3 s, 6 (5) 60.9 +- 7.7 s and 10 (5, the course's regions)
-    # 71.0 +- 46.6 s with a collision (docs/appld_appli_experiments.md; `appl experiment appld --min-seg-len`)
+    """APPLD's settings (Xiao et al., RA-L 2020; seed Sec. 4).
+
+    downsample: controller steps (20 Hz) per segmentation sample.
+    champ: CHAMP's segment-length prior, shortest segment (samples) and variance floor of the signal.
+    segmenter: "champ" (the paper's) or "ruptures" (PELT; the changepoint extra).
+    cma: CMA-ES settings of the behaviour cloning per context.
+    classifier_epochs: training epochs of the context classifier.
+    window: the mode filter's p (Eq. 4).
+    h: the behaviour-cloning weights of (v, w) (Eq. 2's H).
+    bc_space: the parameter box CMA-ES searches and the library declares (nav.params.BC_SPACE_NAMES).
+    standardize: standardise each beam by the demonstration's mean and std before the MLP (named deviation;
+        False = the authors' raw ranges; docs/deviations.md).
+    seed: the classifier's initial weights and batch order.
+    """
+
+    downsample: int = 10
     champ: ChampParams = field(default_factory=lambda: ChampParams(len_mean=20, len_sigma=15, min_seg_len=4,
                                                                    var_floor=0.1))
-    segmenter: str = "champ"  # "champ" (the paper's) or "ruptures" (PELT, needs the changepoint extra)
+    segmenter: str = "champ"
     cma: CMAConfig = field(default_factory=CMAConfig)
     classifier_epochs: int = 100
-    window: int = 3  # mode filter p (the paper leaves it open; ours)
+    window: int = 3
     h: tuple[float, float] = (1.0, 1.0)
-    # the parameter box CMA-ES searches and the library declares: "appld8", the authors' BC bounds (Part B 2.5),
-    # "appl8", APPLR's ranges (what our runs before 2026-12-16 used), or the option "appld8-vt4" (nav/params.py)
     bc_space: str = DEFAULT_BC_SPACE
-    # Deviation (named): the authors feed the raw 0.1-30 m ranges to the MLP. With inputs that large, the 10 ReLU
-    # units can all die early in training and the classifier predicts the majority context everywhere: 2 of 48
-    # trainings on 8 demonstrations of course:open+corridor (30 epochs), and CI's first failure. Standardising
-    # each beam with the demonstration's mean and std avoids it (0 of 60 there); False = the authors' raw input.
     standardize: bool = True
-    seed: int = 0  # the classifier's initial weights and batch order
+    seed: int = 0
 
     def settings(self) -> dict:
         """Everything that shapes the learned library, in JSON types: what a saved policy records, so that an
@@ -103,3 +111,18 @@ def learn_appld(demo: Segment, cfg: APPLDConfig | None = None, log=print) -> tup
         "segmentation": t_seg, "cloning": t_bc, "classifier": t_all - t_seg - t_bc, "total": t_all}}
     policy = ParameterLibraryPolicy("appld", library, net, space, cfg.window, meta=info)
     return policy, info
+
+
+def learn(data: Sequence[Segment], config: APPLDConfig | None = None, *, log=print) -> ParameterLibraryPolicy:
+    """The learner contract: one demonstration (a segment of kind "demonstration") -> an APPLD library policy,
+    its lineage in meta["lineage"]."""
+    demos = [s for s in data if s.kind == "demonstration"]
+    if len(demos) != 1:
+        kinds = sorted({s.kind for s in data}) or ["none"]
+        raise LearnerError(f"APPLD learns from one demonstration; the data holds {len(demos)} (segment kinds: "
+                           f"{', '.join(kinds)}); record one with `appl record` or pick one segment")
+    cfg = config or APPLDConfig()
+    policy, info = learn_appld(demos[0], cfg, log)
+    policy.meta = {**info, LINEAGE_KEY: make_lineage("appld", [data_record(demos)], config=cfg.settings(),
+                                                     seed=cfg.seed)}
+    return policy

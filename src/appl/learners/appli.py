@@ -14,52 +14,48 @@ import dataclasses
 import hashlib
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from appl.datasets.interaction import ARRAYS, Segment
+from appl.learners.base import LearnerError, check_kinds
 from appl.learners.bc import DEFAULT_BC_SPACE, LEGACY_BC_SPACE, CMAConfig, clone_parameters
 from appl.learners.context import ScanAugment, seeded, train_classifier, translate_scans
 from appl.nav.params import bc_space
 from appl.policies.context import APPLI_BEAMS, ConvScanNet, appli_features
 from appl.policies.library import ParameterLibraryPolicy
+from appl.policies.lineage import LINEAGE_KEY, data_record, make_lineage
 
 
 @dataclass
 class APPLIConfig:
-    """APPLI settings; the classifier defaults are the authors' deployed ones (appl_reference Part B 3.3).
+    """APPLI's settings (Wang, Xiao et al., ICRA 2021; seed Sec. 5); the classifier defaults are the authors'
+    deployed ones (appl_reference Part B 3.3).
 
-    cma: CMA-ES settings of the per-intervention behaviour cloning. epsilon_u: the confidence threshold of Eq. 6.
-    classifier_epochs, lr, batch, val_frac: EDL training (Adam). kl_annealing_epochs: lambda_t = min(1, t / this);
-    0 = lambda 1 from the start, as the authors' code ran. weight_decay: Adam L2 (the authors: none).
-    augment: the authors' mirror / +-0.05 m noise / +-`crop_shift` degree (10) crop-shift augmentations and, with
-    `translation` > 0, their translation augmentation: `translation_views` copies of every scan re-projected
-    from a sensor moved by up to +-translation metres along each axis (one view drawn per sample and batch;
-    view 0 is the recorded scan). path_check: context 0
-    also when the global path turns pi/3 or more away within its first metre (their validity test).
-    window: the mode filter's p (Eq. 4). h: the BC weights of (v, w). bc_space: the parameter box the cloning
-    searches and the library declares: "appld8", the authors' BC bounds (Part B 2.5; APPLI's cloning is APPLD's),
-    or "appl8", APPLR's ranges (our runs before 2026-12-16). use_confidence: False = the seed's
-    ablation without the confidence measure. seed: the classifier's initial weights, batches and augmentations.
-
-    Deviation (named): confident_share, classifier_max_factor. After the authors' `classifier_epochs`, training
-    goes on (a fifth of them at a time, up to `classifier_max_factor` times as many) while some context has less than
-    `confident_share` of its own training samples at confidence >= epsilon_u; 0 = the authors' fixed epochs.
-    Why: Eq. 6 applies a context only where the classifier reaches epsilon_u, and our interventions are short
-    (6 s, 120 scans), so 500 epochs are a few thousand Adam updates. After them the classifier put only 0 to 21%
-    of three of the four (A+B) interventions' own scans above 0.8 (median confidence 0.48 to 0.59). The learned
-    sets then seldom applied where they had been taught. The authors' epoch count was set for their own (unknown)
-    amount of data.
-
-    Deviation (named): observations. The authors train the EDL classifier on the intervention segments only, so
-    nothing teaches it where to be unsure, and a conv net is confident on scans unlike any it saw (ours picked
-    the fast open-region set, 0.02 m inflation, in cluttered BARN worlds where the default succeeds and that set
-    gets stuck). With `observations` True, the stretches the person watched without intervening (the robot
-    driving itself with the default parameters, minus everything from each reset point on) are added as samples of
-    no context: the KL term of the EDL loss drives their evidence to zero, so states like them fall back to the
-    default context 0, which is what the seed's Eq. 5 means by it. `observation_share` caps their number at
-    that multiple of the intervention steps (evenly thinned). False = the authors' training data."""
+    cma: CMA-ES settings of the per-intervention behaviour cloning.
+    epsilon_u: the confidence threshold of Eq. 6.
+    classifier_epochs, lr, batch, val_frac: EDL training (Adam).
+    confident_share, classifier_max_factor: named deviation: after classifier_epochs, train on (a fifth of them
+        at a time, up to classifier_max_factor times as many) while some context has less than confident_share
+        of its own samples at confidence >= epsilon_u; 0 = the authors' fixed epochs (docs/deviations.md).
+    kl_annealing_epochs: lambda_t = min(1, t / this); 0 = lambda 1 from the start, as the authors ran.
+    weight_decay: Adam's L2 (the authors: none).
+    augment: the authors' mirror, +-0.05 m noise and +-crop_shift degree crop-shift augmentations.
+    crop_shift: degrees of the crop shift.
+    translation, translation_views: the authors' translation augmentation: translation_views copies of every
+        scan re-projected from a sensor moved by up to +-translation m per axis (0 = off).
+    path_check: context 0 also when the global path turns pi/3 or more away within its first metre.
+    window: the mode filter's p (Eq. 4).
+    h: the behaviour-cloning weights of (v, w).
+    bc_space: the parameter box the cloning searches and the library declares (nav.params.BC_SPACE_NAMES).
+    use_confidence: False = the seed's ablation without the confidence measure.
+    seed: the classifier's initial weights, batches and augmentations.
+    observations, observation_share: named deviation: the watched stretches without intervention are
+        no-context samples (capped at observation_share times the intervention steps); False = the authors'
+        training data (docs/deviations.md).
+    """
 
     cma: CMAConfig = field(default_factory=CMAConfig)
     epsilon_u: float = 0.8
@@ -205,3 +201,22 @@ def learn_appli(interventions: list[Segment], cfg: APPLIConfig | None = None, lo
     policy = ParameterLibraryPolicy("appli", library, net, space, cfg.window, eps, meta=info,
                                     path_check=cfg.path_check and cfg.use_confidence)
     return policy, info
+
+
+def learn(data: Sequence[Segment], config: APPLIConfig | None = None, *, log=print) -> ParameterLibraryPolicy:
+    """The learner contract: intervention segments (and "observation" segments, the watched stretches) -> an
+    APPLI library policy with its lineage in meta["lineage"]."""
+    check_kinds("appli", data)
+    interventions = [s for s in data if s.kind == "intervention"]
+    observations = [s for s in data if s.kind == "observation"]
+    if not interventions:
+        raise LearnerError("APPLI needs at least one intervention segment; the data holds only observations")
+    cfg = config or APPLIConfig()
+    try:
+        cfg.check()
+    except ValueError as exc:
+        raise LearnerError(f"APPLI settings: {exc}") from None
+    policy, info = learn_appli(interventions, cfg, log, observations=observations)
+    policy.meta = {**info, LINEAGE_KEY: make_lineage("appli", [data_record(list(data))], config=cfg.settings(),
+                                                     seed=cfg.seed)}
+    return policy

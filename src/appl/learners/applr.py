@@ -209,6 +209,26 @@ def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_roo
     return out / "policy.pt"
 
 
+def learn(data: MetaEnvConfig | None, config: APPLRConfig | None = None, *, out: str | Path, log=print,
+          barn_root=None, resume: bool = True):
+    """The learner contract for APPLR: the meta-environment (None = config.env) -> the trained NeuralPolicy,
+    with its lineage; `out` holds the checkpoints (rerun to resume)."""
+    import dataclasses
+
+    from appl.policies.lineage import LINEAGE_KEY, make_lineage
+    from appl.policies.neural import NeuralPolicy
+
+    cfg = config or APPLRConfig()
+    if data is not None:
+        cfg = dataclasses.replace(cfg, env=data)
+    path = train_applr(cfg, out, resume=resume, barn_root=barn_root)
+    policy = NeuralPolicy.load(path)
+    policy.meta[LINEAGE_KEY] = make_lineage("applr", [{"kind": "meta-environment", "worlds": cfg.env.worlds}],
+                                            config=asdict(cfg), seed=cfg.seed)
+    policy.save(path)
+    return policy
+
+
 def read_monitor(out: Path) -> list[dict]:
     rows = []
     for f in sorted(Path(out).glob("monitor_*.monitor.csv")):
