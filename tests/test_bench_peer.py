@@ -16,8 +16,15 @@ def _tiny_world() -> World:
                  start=Pose2D(0, 0, 0), goal=(4, 0))
 
 
-def test_available():
+def test_available_is_false_when_irsim_cannot_import(monkeypatch):
+    import sys
+
     assert irsim_available()
+    import appl.bench_peer as bp
+
+    monkeypatch.setattr(bp, "_irsim", None)  # forget the module imported so far
+    monkeypatch.setitem(sys.modules, "irsim", None)  # an import of irsim now raises ImportError
+    assert not irsim_available()
 
 
 def test_rtf_positive_finite_and_silent(capfd):

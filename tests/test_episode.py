@@ -74,12 +74,17 @@ def test_out_of_bounds_policy_output_is_clipped_before_the_planner(open_world):
 
 
 def test_collision_ends_the_trial():
-    w = World("wall", circles=[[0.6, 0.0, 0.3]], segments=[], start=Pose2D(0, 0, 0), goal=(3.0, 0.0))
-    cfg = EpisodeConfig(time_limit=5)
-    cfg.nav.planner.escape_vel = 0.5  # a forward "escape" drives straight into it
-    cfg.nav.planner.min_vel_x = 0.5
-    res = run_episode(w, FixedPolicy(), seed=0, config=cfg)
-    assert res.outcome in ("collision", "timeout")
+    from appl.episode.runner import Simulation
+
+    # a driver that ignores the planner goes straight into a cylinder 1 m ahead: the trial ends at the contact
+    w = World("wall", circles=[[1.5, 0.0, 0.3]], segments=[], start=Pose2D(0, 0, 0), goal=(3.0, 0.0))
+    sim = Simulation(w, seed=0, config=EpisodeConfig(time_limit=10))
+    while not sim.tick(command=(0.5, 0.0)):
+        pass
+    res = sim.result()
+    assert res.outcome == "collision"
+    # contact when the front of the real footprint (half length 0.21 m) meets the cylinder (x = 1.2), within a tick
+    assert res.log["x"][-1] + 0.21 == pytest.approx(1.2, abs=0.05) and res.time < 4.0
 
 
 def test_repeated_trials_differ_with_the_seed(open_world):

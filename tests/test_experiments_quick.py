@@ -7,6 +7,7 @@ import pytest
 from appl.cli import main
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["appld", "appli"])
 def test_quick_experiment_writes_its_reports(name, tmp_path):
     assert main(["experiment", name, "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
@@ -40,6 +41,7 @@ def test_quick_experiment_writes_its_reports(name, tmp_path):
         assert res["intervention_rules"]["reset_from"] == "onset"
 
 
+@pytest.mark.slow
 def test_appli_experiment_learns_again_when_the_interaction_data_change(tmp_path, capsys):
     args = ["experiment", "appli", "--quick", "--workers", "1", "--no-barn", "--out", str(tmp_path)]
     assert main(args) == 0
@@ -54,12 +56,14 @@ def test_appli_experiment_learns_again_when_the_interaction_data_change(tmp_path
     assert res["intervention_rules"]["reset_from"] == "trigger" and res["intervention_rules"]["lookback"] == 3.0
 
 
+@pytest.mark.slow
 def test_quick_applr_experiment_trains_and_evaluates(tmp_path):
     pytest.importorskip("stable_baselines3")
     assert main(["experiment", "applr", "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "train" / "policy.pt").exists() and (tmp_path / "eval" / "report.md").exists()
 
 
+@pytest.mark.slow
 def test_main_job_quick(tmp_path, capsys):
     assert main(["demo", "--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

@@ -1,4 +1,9 @@
-"""`appl experiment`."""
+"""`appl experiment applr|appld|appli`: the papers' experiments, each with its own flags and `--set`.
+
+Each experiment takes one nested config (experiments.<name>.<Name>ExperimentConfig): `--quick` picks its CI
+preset, the flags below are shorthands for its most used fields, and `--set section.field=value` changes any
+field (e.g. `--set appli.epsilon_u=0.9 --set rules.lookback=3`). Everything is checked before any work.
+"""
 
 from __future__ import annotations
 
@@ -6,72 +11,120 @@ import argparse
 from pathlib import Path
 
 from appl.cli.common import CliError, add_barn_flag
+from appl.config import apply_overrides
 from appl.nav.params import BC_SPACE_NAMES
 
 
-def add(sub: argparse._SubParsersAction) -> None:
-    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: Sec. 7, appld: 4.2, appli: 5)")
-    x.add_argument("name", choices=["applr", "appld", "appli"])
-    x.add_argument("--policy", metavar="FILE", help="evaluate this policy file instead of training one")
-    x.add_argument("--trials", type=int, default=40, help="trials per world (seed: 40)")
-    x.add_argument("--steps", type=int, default=40_000, help="training steps when no --policy is given")
-    x.add_argument("--workers", type=int, default=None)
-    x.add_argument("--quick", action="store_true", help="tiny training and evaluation (CI)")
-    x.add_argument("--barn-worlds", default=None, metavar="SPEC",
-                   help="appli: BARN worlds of the 7-variant study (default barn:all, as the seed)")
-    x.add_argument("--barn-trials", type=int, default=None, metavar="N",
-                   help="appli: trials per BARN world (default 12, as the seed)")
-    x.add_argument("--cma-iters", type=int, default=None, metavar="N",
-                   help="appld/appli: CMA-ES generations per context (default 40, bc.EXPERIMENT_CMA_ITERS; "
-                        "popsize 12; the authors: up to 800)")
-    x.add_argument("--bc-space", choices=BC_SPACE_NAMES, default=None,
-                   help="appld/appli: the parameter box behaviour cloning searches (default appld8, the authors' "
-                        "BC bounds; appl8 = APPLR's ranges, our runs before 2026-12-16; appld8-vt4 = the "
-                        "authors' bounds with vtheta_samples >= 4, see nav/params.py)")
-    x.add_argument("--min-seg-len", type=int, default=None, metavar="N",
-                   help="appld: CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
-    x.add_argument("--confident-share", type=float, default=None, metavar="F",
-                   help="appli: train the classifier on until F of each context's scans are confident (default "
-                        "0.9; 0 = the authors' fixed 500 epochs)")
-    x.add_argument("--reset-from", choices=("onset", "trigger"), default="onset",
-                   help="appli: the simulated intervener resets the robot to before the problem began (onset, "
-                        "default) or 3 s before it intervened (trigger, the earlier rule)")
-    x.add_argument("--no-barn", action="store_true", help="appli: skip the BARN study")
-    x.add_argument("--out", default=None, help="output folder (default runs/experiment-NAME)")
+def _common(x: argparse.ArgumentParser, name: str) -> None:
+    x.add_argument("--quick", action="store_true", help="the CI preset: tiny budgets, minutes on 2 cores")
+    x.add_argument("--seed", type=int, default=None, help="seed of the whole experiment (default 0)")
+    x.add_argument("--trials", type=int, default=None, metavar="N", help="trials per world and method")
+    x.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
+    x.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="change any field of the experiment's config (repeatable), e.g. --set trials=10")
+    x.add_argument("--out", default=f"runs/experiment-{name}", help=f"output folder (default runs/experiment-{name})")
     add_barn_flag(x)
-    x.set_defaults(func=run)
 
+
+def _bc_flags(x: argparse.ArgumentParser) -> None:
+    x.add_argument("--cma-iters", type=int, default=None, metavar="N",
+                   help="CMA-ES generations per context (default 40; popsize 12; the authors: up to 800)")
+    x.add_argument("--bc-space", choices=BC_SPACE_NAMES, default=None,
+                   help="the parameter box behaviour cloning searches (default appld8-vt4, the authors' bounds with "
+                        "vtheta_samples >= 4; appld8 = the authors' bounds exactly; appl8 = APPLR's ranges)")
+
+
+def add(sub: argparse._SubParsersAction) -> None:
+    x = sub.add_parser("experiment", help="reproduce a paper experiment (applr: Sec. 7, appld: 4.2, appli: 5)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    names = x.add_subparsers(dest="name", metavar="NAME", required=True)
+    r = names.add_parser("applr", help="APPLR (seed Sec. 7): TD3 training, then BARN train/test tables")
+    _common(r, "applr")
+    r.add_argument("--policy", metavar="FILE", help="evaluate this policy file instead of training one")
+    r.add_argument("--steps", type=int, default=None, metavar="N", help="training steps (default 40000)")
+    r.add_argument("--worlds", default=None, metavar="SPEC", help="evaluation worlds (default barn:all)")
+    d = names.add_parser("appld", help="APPLD (seed Sec. 4.2): demonstration -> CHAMP -> BC -> classifier")
+    _common(d, "appld")
+    _bc_flags(d)
+    d.add_argument("--min-seg-len", type=int, default=None, metavar="N",
+                   help="CHAMP's shortest segment, in segmentation samples of 0.5 s (default 4)")
+    i = names.add_parser("appli", help="APPLI (seed Sec. 5.2): interventions, two courses, the 7-variant BARN table")
+    _common(i, "appli")
+    _bc_flags(i)
+    i.add_argument("--confident-share", type=float, default=None, metavar="F",
+                   help="train the classifier on until F of each context's scans are confident (default 0.9; "
+                        "0 = the authors' fixed 500 epochs)")
+    i.add_argument("--reset-from", choices=("onset", "trigger"), default=None,
+                   help="the simulated intervener resets the robot to before the problem began (onset, default) or "
+                        "3 s before it intervened (trigger)")
+    i.add_argument("--barn-worlds", default=None, metavar="SPEC", help="BARN worlds of the 7-variant study "
+                   "(default barn:all, as the seed)")
+    i.add_argument("--barn-trials", type=int, default=None, metavar="N",
+                   help="trials per BARN world (default 12, as the seed)")
+    i.add_argument("--no-barn", action="store_true", help="skip the BARN study")
+    for p in (r, d, i):
+        p.set_defaults(func=run)
+
+
+def _shorthands(args: argparse.Namespace) -> list[str]:
+    """The flags as `--set` items, in the experiment's config."""
+    items = []
+    if args.seed is not None:
+        items.append(f"seed={args.seed}" if args.name != "applr" else f"applr.seed={args.seed}")
+    for flag, key in (("trials", "trials"), ("workers", "workers")):
+        if getattr(args, flag) is not None:
+            items.append(f"{key}={getattr(args, flag)}")
+    if args.name == "applr":
+        if args.policy is not None:
+            items.append(f"policy={args.policy}")
+        if args.steps is not None:
+            items.append(f"applr.total_steps={args.steps}")
+        if args.worlds is not None:
+            items.append(f"worlds={args.worlds}")
+        return items
+    sec = args.name
+    if args.cma_iters is not None:
+        if args.cma_iters < 1:
+            raise CliError(f"--cma-iters {args.cma_iters}: give at least 1 CMA-ES generation per context (default 40)")
+        items.append(f"{sec}.cma.maxiter={args.cma_iters}")
+    if args.bc_space is not None:
+        items.append(f"{sec}.bc_space={args.bc_space}")
+    if args.name == "appld":
+        if args.min_seg_len is not None:
+            items.append(f"appld.champ.min_seg_len={args.min_seg_len}")
+        return items
+    if args.confident_share is not None:
+        items.append(f"appli.confident_share={args.confident_share}")
+    if args.reset_from == "trigger":  # the earlier rule: 3 s before the trigger
+        items += ["rules.reset_from=trigger", "rules.lookback=3"]
+    if args.barn_worlds is not None:
+        items.append(f"barn_worlds={args.barn_worlds}")
+    if args.barn_trials is not None:
+        items.append(f"barn_trials={args.barn_trials}")
+    if args.no_barn:
+        items.append("barn=false")
+    return items
 
 
 def run(args: argparse.Namespace) -> int:
-    args.out = args.out or f"runs/experiment-{args.name}"
-    if args.cma_iters is not None and args.cma_iters < 1:
-        raise CliError(f"--cma-iters {args.cma_iters}: give at least 1 CMA-ES generation per context (default 40)")
-    if args.name == "appli":
-        from appl.experiments.appli import run_appli_experiment
-        from appl.learners.appli import APPLIConfig
-
-        if args.confident_share is not None:
-            try:
-                APPLIConfig(confident_share=args.confident_share).check()
-            except ValueError as exc:
-                raise CliError(f"--confident-share: {exc}") from None
-
-        run_appli_experiment(Path(args.out), quick=args.quick, workers=args.workers,
-                             trials=args.trials if args.trials != 40 else None, barn=not args.no_barn,
-                             barn_worlds=args.barn_worlds, barn_trials=args.barn_trials, barn_root=args.barn,
-                             cma_iters=args.cma_iters, confident_share=args.confident_share,
-                             reset_from=args.reset_from, bc_space=args.bc_space)
-        return 0
-    if args.name == "appld":
-        from appl.experiments.appld import run_appld_experiment
-
-        run_appld_experiment(Path(args.out), quick=args.quick, workers=args.workers,
-                             trials=args.trials if args.trials != 40 else None, cma_iters=args.cma_iters,
-                             min_seg_len=args.min_seg_len, bc_space=args.bc_space)
-        return 0
-    from appl.experiments.applr import run_applr_experiment
-
-    run_applr_experiment(Path(args.out), policy=args.policy, trials=args.trials, steps=args.steps, quick=args.quick,
-                         workers=args.workers, barn_root=args.barn)
+    if args.name == "applr":
+        from appl.experiments.applr import APPLRExperimentConfig as Config
+        from appl.experiments.applr import run_applr_experiment as experiment
+    elif args.name == "appld":
+        from appl.experiments.appld import APPLDExperimentConfig as Config
+        from appl.experiments.appld import run_appld_experiment as experiment
+    else:
+        from appl.experiments.appli import APPLIExperimentConfig as Config
+        from appl.experiments.appli import run_appli_experiment as experiment
+    cfg = apply_overrides(Config.preset(args.quick), _shorthands(args) + list(args.set))
+    if args.name == "appli" and args.confident_share is not None:
+        try:
+            cfg.appli.check()
+        except ValueError as exc:
+            raise CliError(f"--confident-share: {exc}") from None
+    kwargs = {} if args.name == "appld" else {"barn_root": args.barn}
+    experiment(Path(args.out), cfg, **kwargs)
     return 0
+
+
+

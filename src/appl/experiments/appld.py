@@ -15,10 +15,12 @@ import dataclasses
 import json
 import statistics
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from appl.config import ConfigError
 from appl.datasets.interaction import Segment
 from appl.episode.runner import EpisodeConfig, run_episode
 from appl.eval.protocols import Protocol, episode_config, get_protocol
@@ -29,7 +31,7 @@ from appl.humans.record import record_drive
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig, learn_appld
 from appl.learners.bc import EXPERIMENT_CMA_ITERS, LEGACY_BC_SPACE, CMAConfig, clone_parameters, saved_settings
-from appl.meta import write_json_atomic
+from appl.meta import run_record, write_json_atomic
 from appl.nav.params import bc_space as bc_space_of
 from appl.policies.library import ParameterLibraryPolicy
 from appl.policies.registry import PolicySpec, build_policy, file_spec, fixed_spec
@@ -37,30 +39,61 @@ from appl.world.courses import load_course, make_course, time_in_regions
 from appl.world.world import World
 
 
-def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int | None = None,
-                         min_seg_len: int | None = None, bc_space: str | None = None) -> Path:
-    """`min_seg_len`: CHAMP's shortest segment in segmentation samples (None = APPLDConfig's).
-    `bc_space`: APPLDConfig.bc_space, the box behaviour cloning searches (None = its default, the authors').
-    `cma_iters`: CMA-ES generations per context (None = bc.EXPERIMENT_CMA_ITERS)."""
+@dataclass
+class APPLDExperimentConfig:
+    """`appl experiment appld` (seed Sec. 4.2); any field can be set with `--set section.field=value`.
+
+    quick: a two-region course, tiny CMA-ES budgets, two trials (CI).
+    seed: the course, the demonstrator, the learning and the evaluation.
+    trials: trials per method (None = the physical-course protocol's five).
+    workers: processes for CMA-ES and the evaluation (None = all cores).
+    appld: APPLD's settings (learners.appld.APPLDConfig).
+    """
+
+    quick: bool = False
+    seed: int = 0
+    trials: int | None = None
+    workers: int | None = None
+    appld: APPLDConfig = field(default_factory=lambda: APPLDConfig(cma=CMAConfig(maxiter=EXPERIMENT_CMA_ITERS)))
+
+    @classmethod
+    def preset(cls, quick: bool = False) -> APPLDExperimentConfig:
+        if not quick:
+            return cls()
+        return cls(quick=True, appld=APPLDConfig(cma=CMAConfig(popsize=4, maxiter=2, workers=1),
+                                                 classifier_epochs=30))
+
+    def check(self) -> None:
+        """Every setting before any work."""
+        bc_space_of(self.appld.bc_space)
+        if self.appld.cma.maxiter < 1:
+            raise ConfigError(f"appld.cma.maxiter {self.appld.cma.maxiter}: give at least 1 CMA-ES generation "
+                              f"per context (default {EXPERIMENT_CMA_ITERS})")
+        if self.trials is not None and self.trials < 1:
+            raise ConfigError(f"trials must be >= 1 (got {self.trials})")
+        if self.appld.segmenter not in ("champ", "ruptures"):
+            raise ConfigError(f"appld.segmenter {self.appld.segmenter!r}: use champ or ruptures")
+
+
+def run_appld_experiment(out: Path, cfg: APPLDExperimentConfig | None = None) -> Path:
+    """The experiment of the module docstring with the settings `cfg` (default: the full experiment)."""
+    cfg = cfg or APPLDExperimentConfig()
+    cfg.check()
+    quick, seed, workers = cfg.quick, cfg.seed, cfg.workers
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cma_iters = EXPERIMENT_CMA_ITERS if cma_iters is None else cma_iters
+    write_json_atomic(out / "config.json", run_record(cfg, {"seed": seed}))
     world = make_course(["open", "corridor"], seed=seed) if quick else load_course("appld", seed=seed)
     course_spec = "course:open+corridor" if quick else "course:appld"
     traits = HumanTraits()
-    cfg = EpisodeConfig(time_limit=200.0)
-    demo, outcome = record_drive(world, SimulatedTeleoperator(world, traits, seed).command, seed, cfg)
+    ep = EpisodeConfig(time_limit=200.0)
+    demo, outcome = record_drive(world, SimulatedTeleoperator(world, traits, seed).command, seed, ep)
     if outcome != "success":
         raise RuntimeError(f"the simulated demonstrator did not finish the course ({outcome}); check the course")
-    cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed) if quick else \
-        CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
-    appld_cfg = APPLDConfig(cma=cma, classifier_epochs=30 if quick else 100, seed=seed)
-    if bc_space is not None:
-        appld_cfg.bc_space = bc_space
-    space = bc_space_of(appld_cfg.bc_space)  # an unknown name fails here, before any learning
-    if min_seg_len is not None:
-        appld_cfg.champ = dataclasses.replace(appld_cfg.champ, min_seg_len=min_seg_len)
+    cma = dataclasses.replace(cfg.appld.cma, seed=seed, workers=1 if quick else (workers or 0))
+    appld_cfg = dataclasses.replace(cfg.appld, cma=cma, seed=seed)
+    space = bc_space_of(appld_cfg.bc_space)
+    cma_iters = cma.maxiter
     # learned artefacts are reused when the experiment is run again with the same settings (delete them to
     # learn anew); the no-context set depends only on the demonstration and the CMA-ES budget
     policy_path, nc_path = out / "appld.pt", out / "no_context.json"
@@ -82,7 +115,7 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         write_json_atomic(nc_path, {"theta": theta_all.tolist(), "loss": loss_all, "cma": budget, "space": space.name,
                                     "seconds": time.perf_counter() - t0})
     protocol = get_protocol("physical-course")
-    n_trials = trials or (2 if quick else protocol.trials)
+    n_trials = cfg.trials or (2 if quick else protocol.trials)
     protocol = dataclasses.replace(protocol, seed=seed)
     specs = [fixed_spec("default"), fixed_spec("no-context", theta_all, space),
              file_spec("appld", "library", policy_path)]
@@ -93,7 +126,7 @@ def run_appld_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     demo_drives = []  # (segment, outcome) of every drive, for the region breakdown
     for k in range(n_trials):
         seg, oc = record_drive(world, SimulatedTeleoperator(world, traits, seed + 100 + k).command, seed + 100 + k,
-                               cfg)
+                               ep)
         demo_drives.append((seg, oc))
     demo_times = [seg.meta["time"] if oc == "success" else protocol.time_limit for seg, oc in demo_drives]
     times = {"demonstrator": demo_times, **policy_times(load_run(run)[1])}

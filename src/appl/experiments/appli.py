@@ -30,10 +30,12 @@ import dataclasses
 import json
 import shutil
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from appl.config import ConfigError
 from appl.datasets.interaction import InteractionDataset, Segment, sub_segment
 from appl.episode.runner import EpisodeConfig
 from appl.eval.protocols import get_protocol
@@ -45,7 +47,7 @@ from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
 from appl.learners.appli import APPLIConfig, bc_key, learn_appli
 from appl.learners.bc import EXPERIMENT_CMA_ITERS, CMAConfig, saved_settings
-from appl.meta import write_json_atomic
+from appl.meta import run_record, write_json_atomic
 from appl.policies.base import FixedPolicy
 from appl.policies.library import ParameterLibraryPolicy
 from appl.policies.registry import PolicySpec, file_spec, fixed_spec
@@ -158,39 +160,71 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
     return "barn:all"
 
 
-def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers: int | None = None,
-                         trials: int | None = None, cma_iters: int | None = None, barn: bool = True,
-                         barn_worlds: str | None = None, barn_trials: int | None = None,
-                         barn_root=None, confident_share: float | None = None,
-                         reset_from: str = "onset", bc_space: str | None = None) -> dict[str, Path]:
-    """`cma_iters`: CMA-ES generations per context (None = bc.EXPERIMENT_CMA_ITERS).
-    `bc_space`: APPLIConfig.bc_space, the box behaviour cloning searches (None = its default, the authors').
-    `confident_share`: APPLIConfig.confident_share (None = its default; 0 = the authors' fixed epochs).
-    `reset_from`: where the simulated intervener puts the robot back (InterventionRules.reset_from; "trigger"
-    is the earlier rule, 3 s before the trigger)."""
+@dataclass
+class APPLIExperimentConfig:
+    """`appl experiment appli` (seed Sec. 5.2); any field can be set with `--set section.field=value`.
+
+    quick: short courses, tiny budgets, two trials, two BARN (or generated) worlds (CI).
+    seed: the courses, the simulated person, the learning and the evaluation.
+    trials: trials per course and method (None = the physical-course protocol's five).
+    workers: processes for CMA-ES and the evaluations (None = all cores).
+    barn: run the BARN study; barn_worlds: its world spec (None = all 300, as the seed);
+    barn_trials: trials per BARN world (None = 12, as the seed).
+    appli: APPLI's settings (learners.appli.APPLIConfig); rules: the simulated intervener's rules.
+    """
+
+    quick: bool = False
+    seed: int = 0
+    trials: int | None = None
+    workers: int | None = None
+    barn: bool = True
+    barn_worlds: str | None = None
+    barn_trials: int | None = None
+    appli: APPLIConfig = field(default_factory=lambda: APPLIConfig(cma=CMAConfig(maxiter=EXPERIMENT_CMA_ITERS)))
+    rules: InterventionRules = field(default_factory=InterventionRules)
+
+    @classmethod
+    def preset(cls, quick: bool = False) -> APPLIExperimentConfig:
+        if not quick:
+            return cls()
+        return cls(quick=True, appli=APPLIConfig(cma=CMAConfig(popsize=4, maxiter=2, workers=1),
+                                                 classifier_epochs=20, lr=1e-3),
+                   rules=InterventionRules(max_interventions=3))
+
+    def check(self, barn_root=None) -> str | None:
+        """Every input before any work: the settings, and the BARN world spec (returned, resolved to a spec)."""
+        try:
+            self.appli.check()
+        except ValueError as exc:
+            raise ConfigError(f"appli: {exc}") from None
+        if self.trials is not None and self.trials < 1:
+            raise ConfigError(f"trials must be >= 1 (got {self.trials})")
+        if self.appli.cma.maxiter < 1:
+            raise ConfigError(f"appli.cma.maxiter {self.appli.cma.maxiter}: give at least 1 CMA-ES generation "
+                              f"per context (default {EXPERIMENT_CMA_ITERS})")
+        if not self.barn:
+            return None
+        spec = _barn_worlds(self.barn_worlds, self.quick, barn_root)
+        resolve_worlds(spec, barn_root)
+        return spec
+
+
+def run_appli_experiment(out: Path, cfg: APPLIExperimentConfig | None = None, barn_root=None) -> dict[str, Path]:
+    """The experiment of the module docstring with the settings `cfg` (default: the full experiment)."""
+    cfg = cfg or APPLIExperimentConfig()
+    barn_spec = cfg.check(barn_root)  # a bad setting or BARN spec fails now, not after the learning
+    quick, seed, workers = cfg.quick, cfg.seed, cfg.workers
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cma_iters = EXPERIMENT_CMA_ITERS if cma_iters is None else cma_iters
+    write_json_atomic(out / "config.json", run_record(cfg, {"seed": seed}))
     t_start = time.perf_counter()
     train_kinds = ["open", "corridor", "gap"] if quick else COURSES["appli-train"]
     unseen_kinds = ["gap", "open", "corridor"] if quick else COURSES["appli-unseen"]
     train = make_course(train_kinds, seed=seed)
-    cfg = EpisodeConfig(time_limit=200.0)
-    cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed) if quick else \
-        CMAConfig(maxiter=cma_iters, workers=workers or 0, seed=seed)
-    acfg = APPLIConfig(cma=cma, classifier_epochs=20 if quick else 500, lr=1e-3 if quick else 3e-4,
-                       seed=seed)
-    if confident_share is not None:
-        acfg.confident_share = confident_share
-    if bc_space is not None:
-        acfg.bc_space = bc_space
-    acfg.check()  # before the interventions and any learning
-    barn_spec = None
-    if barn:  # a bad world spec or a BARN spec without the dataset fails now, not after the learning
-        barn_spec = _barn_worlds(barn_worlds, quick, barn_root)
-        resolve_worlds(barn_spec, barn_root)
-    rules = InterventionRules(max_interventions=3 if quick else 10, reset_from=reset_from,
-                              lookback=3.0 if reset_from == "trigger" else InterventionRules.lookback)
+    ep = EpisodeConfig(time_limit=200.0)
+    acfg = dataclasses.replace(cfg.appli, seed=seed, cma=dataclasses.replace(
+        cfg.appli.cma, seed=seed, workers=1 if quick else (workers or 0)))
+    rules = cfg.rules
 
     # 1-2. interaction and learning
     libs: dict[str, tuple[Path, Path]] = {}
@@ -198,7 +232,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
     for label, type_b in (("A", False), ("A+B", True)):
         person = SimulatedIntervener(train, rules=dataclasses.replace(rules, type_b=type_b), seed=seed)
         observed: list[Segment] = []
-        segs, _ = person.watch(FixedPolicy(), seed=seed, config=cfg, observed=observed)
+        segs, _ = person.watch(FixedPolicy(), seed=seed, config=ep, observed=observed)
         if not segs:
             print(f"APPLI ({label}): the person never intervened; skipped")
             continue
@@ -208,7 +242,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         libs[label] = (c, nc)
         record[label] = {"interventions": [s.meta["type"] for s in segs], "learning_seconds":
                          info.get("seconds", time.perf_counter() - t0), "bc_loss": info.get("bc_loss")}
-    demo, outcome = record_drive(train, SimulatedTeleoperator(train, seed=seed).command, seed, cfg)
+    demo, outcome = record_drive(train, SimulatedTeleoperator(train, seed=seed).command, seed, ep)
     if outcome != "success":
         raise RuntimeError(f"the simulated demonstrator did not finish the training course ({outcome})")
     regions = segment_by_region(demo, train)
@@ -228,7 +262,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
             course_policies.append(_library_spec(name, libs[label][0]))
     names = [p.name for p in course_policies]
     protocol = dataclasses.replace(get_protocol("physical-course"), seed=seed)
-    n_trials = trials or (2 if quick else protocol.trials)
+    n_trials = cfg.trials or (2 if quick else protocol.trials)
     reports: dict[str, Path] = {}
     tables: dict[str, dict] = {}
     for name, kinds in (("training", train_kinds), ("unseen", unseen_kinds)):
@@ -240,7 +274,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
 
     # 4. the BARN study
     barn_result = None
-    if barn:
+    if cfg.barn:
         variants = {"dwa": fixed_spec("dwa")}
         for label, (c, nc) in libs.items():
             variants[label + "+c"] = _library_spec(label + "+c", c)
@@ -249,7 +283,7 @@ def run_appli_experiment(out: Path, quick: bool = False, seed: int = 0, workers:
         bprotocol = dataclasses.replace(get_protocol("applr-paper"), seed=seed)
         if quick:
             bprotocol = dataclasses.replace(bprotocol, time_limit=20.0)
-        btrials = barn_trials or (2 if quick else 12)
+        btrials = cfg.barn_trials or (2 if quick else 12)
         run = evaluate_or_set_aside(out / "barn", barn_policies, bprotocol, worlds_spec=barn_spec, trials=btrials,
                                     workers=workers, barn_root=barn_root)
         reports["barn"] = write_report(run, baseline="dwa", gallery=0 if quick else 2, barn_root=barn_root)
