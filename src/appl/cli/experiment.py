@@ -95,7 +95,7 @@ def _shorthands(args: argparse.Namespace) -> list[str]:
         return items
     if args.confident_share is not None:
         items.append(f"appli.confident_share={args.confident_share}")
-    if args.reset_from == "trigger":  # the earlier rule: 3 s before the trigger
+    if args.reset_from == "trigger":  # the other rule: 3 s before the trigger
         items += ["rules.reset_from=trigger", "rules.lookback=3"]
     if args.barn_worlds is not None:
         items.append(f"barn_worlds={args.barn_worlds}")

@@ -14,7 +14,7 @@ seed Sec. 5.2: the intervener "drives it back to where they deem the failure or 
 begun"), the person drives `segment_seconds` and on until it is `pass_margin` m past where the robot was when the
 trigger fired (at most `max_segment_seconds`), then control returns to the policy. The problem begins at the
 trigger for a near-collision or a recovery, when progress stalled for "stuck", when the robot became too slow,
-and at the start of the 2 s window of a jerky one. `reset_from="trigger", lookback=3` restores the previous rule
+and at the start of the 2 s window of a jerky one. `reset_from="trigger", lookback=3` is the other rule
 (3 s before the trigger, exactly `segment_seconds`): for a stuck robot that reset it into the stall, so the
 intervention never showed the approach to the problem and the approach was watched as fine.
 

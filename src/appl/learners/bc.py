@@ -11,13 +11,11 @@ most `stale` seconds old, else zero (the authors' 0.25 s rule). H = diag(h_v, h_
 
 The minimisation is CMA-ES (pycma), bounded, in the authors' normalised box [0, 10]^d with x0 = 5, sigma0 = 2
 and population 12 (Part B 2.5), mapped linearly onto the bounds of the given parameter space: APPLD and APPLI
-pass their `bc_space`, by default the authors' bounds (`appld8`); candidates of a generation are evaluated in
+pass their `bc_space` (by default `appld8-vt4`, nav/params.py); candidates of a generation are evaluated in
 parallel: a local process pool (backend "local", `workers` processes) or Ray tasks (backend "ray", on
 `ray_address` or a local Ray), the segment put once in Ray's object store. The authors ran up to 800
-generations (Part B 2.5); our experiments default to 40 (`appl experiment ... --cma-iters`): APPLI's
-interventions learn in 8 to 10 minutes on two cores (APPLD's course demonstration, 8 contexts: 675 s). The loss
-is rugged in inflation_radius (a footprint either fits a recorded gap or not); with 15 generations APPLI's sets
-were measurably worse (docs/appld_appli_experiments.md).
+generations (Part B 2.5); the experiments default to `EXPERIMENT_CMA_ITERS` (docs/deviations.md gives the
+budget's measured learning times).
 """
 
 from __future__ import annotations
