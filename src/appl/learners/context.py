@@ -1,11 +1,8 @@
 """Training the context classifiers of parameter libraries (seed Sec. 4.1.3, 5.1.2); their networks and the
 deployment rules are in `appl.policies.context`.
 
-* APPLD's classifier f_phi: an MLP on the scan (718 beams: the first and last dropped, clamped to [0.1, 30] m),
-  one hidden layer of 10 units, cross-entropy (appl_reference Part B 2.7).
-* APPLI's Evidential Deep Learning classifier (Sensoy et al. 2018; Part B 3.3, 8): Conv1D(32, kernel 40,
-  stride 5) on the central 640 beams (inf interpolated, clipped to 5 m, /5), evidence = softplus(logits),
-  alpha = e + 1, S = sum alpha, belief uncertainty u = K / S, confidence = 1 - u; loss = the expected
+* APPLD's classifier f_phi (an MLP on the scan): cross-entropy (appl_reference Part B 2.7).
+* APPLI's Evidential Deep Learning classifier (Sensoy et al. 2018; Part B 3.3, 8): loss = the expected
   cross-entropy sum_k y_k (psi(S) - psi(alpha_k)) + lambda_t KL(Dir(alpha~) || Dir(1)), lambda_t =
   min(1, epoch / annealing_epochs).
   As the authors' deployed code (Part B 3.3): Adam 3e-4, 500 epochs, batch 32, an 80/20 split, lambda = 1
@@ -13,10 +10,6 @@ deployment rules are in `appl.policies.context`.
   mirror (p = 0.5), uniform noise of +-0.05 m on the scan and a random shift of the 640-beam crop by up to +-10
   degrees, and their +-0.10 m translation augmentation (`translate_scans`, a ray re-projection of the scan,
   precomputed as a few translated views per scan).
-* The confidence rule (seed Eq. 6): context c if confidence >= epsilon_u (0.8), else the default context 0;
-  as deployed by the authors, also context 0 when the global path's mean bearing over its first metre (five
-  points 0.2 m apart) is pi/3 or more off the robot's heading (`path_bearing_ok`).
-* The mode filter (seed Eq. 4): the most frequent context over the last p predictions.
 """
 
 from __future__ import annotations
