@@ -54,9 +54,11 @@ def test_appli_experiment_learns_again_when_the_interaction_data_change(tmp_path
     assert res["intervention_rules"]["reset_from"] == "trigger" and res["intervention_rules"]["lookback"] == 3.0
 
 
-def test_quick_applr_experiment_trains_and_evaluates(tmp_path):
+def test_quick_applr_experiment_trains_and_evaluates(tmp_path, barn_dir):
     pytest.importorskip("stable_baselines3")
-    assert main(["experiment", "applr", "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
+    # barn_dir: the real BARN when present, else a generated BARN-format fixture (tests/conftest.py)
+    assert main(["experiment", "applr", "--quick", "--workers", "1", "--barn", str(barn_dir),
+                 "--out", str(tmp_path)]) == 0
     assert (tmp_path / "train" / "policy.pt").exists() and (tmp_path / "eval" / "report.md").exists()
 
 

@@ -43,11 +43,8 @@ from appl.world.validate import clearance, rasterize
 
 
 @pytest.fixture(scope="module")
-def barn_root() -> Path:
-    try:
-        return find_barn_root()
-    except WorldError:
-        pytest.skip("BARN dataset not found (set APPL_BARN_DIR)")
+def barn_root(barn_dir: Path) -> Path:
+    return barn_dir  # the real dataset when present, else the generated fixture (tests/conftest.py)
 
 
 def has_circle(world: World, x: float, y: float, r: float = 0.075, tol: float = 1e-6) -> bool:
@@ -147,14 +144,14 @@ def test_barn_all_is_fast(barn_root: Path) -> None:
     worlds = resolve_worlds("barn:all", barn_root)
     assert time.perf_counter() - t0 < 5.0
     assert [w.meta["index"] for w in worlds] == list(range(300))
-    assert len(resolve_worlds("barn:test@applr")) == 50
-    assert resolve_worlds("barn:test@applr")[0].meta["start_goal"] == "applr"
-    assert [w.meta["index"] for w in resolve_worlds("barn:0-9")] == list(range(10))
+    assert len(resolve_worlds("barn:test@applr", barn_root)) == 50
+    assert resolve_worlds("barn:test@applr", barn_root)[0].meta["start_goal"] == "applr"
+    assert [w.meta["index"] for w in resolve_worlds("barn:0-9", barn_root)] == list(range(10))
     # every third world, the 100-world subset of the APPLI write-up
-    assert [w.meta["index"] for w in resolve_worlds("barn:0-297/3@applr")] == list(range(0, 298, 3))
-    assert [w.meta["index"] for w in resolve_worlds("barn:1,5,7")] == [1, 5, 7]
-    assert [w.meta["index"] for w in resolve_worlds("barn:2,10-12")] == [2, 10, 11, 12]
-    assert {w.meta["split"] for w in resolve_worlds("barn:train")} == {"train"}
+    assert [w.meta["index"] for w in resolve_worlds("barn:0-297/3@applr", barn_root)] == list(range(0, 298, 3))
+    assert [w.meta["index"] for w in resolve_worlds("barn:1,5,7", barn_root)] == [1, 5, 7]
+    assert [w.meta["index"] for w in resolve_worlds("barn:2,10-12", barn_root)] == [2, 10, 11, 12]
+    assert {w.meta["split"] for w in resolve_worlds("barn:train", barn_root)} == {"train"}
 
 
 def test_barn_ros_map_matches(barn_root: Path) -> None:

@@ -1,15 +1,23 @@
 """BARN dataset loader (Perille et al., "Benchmarking Metric Ground Navigation", SSRR 2020).
 
-A BARN folder holds `grid_files/grid_N.npy` (30x30 occupancy), `path_files/path_N.npy` (A* path of (row, col) cells)
-and `metrics_files/metrics_N.npy` (5 difficulty metrics). The data is never shipped with appl: the folder is found
-with `find_barn_root`. Geometry follows the dataset README: cell (r, c) is a cylinder of radius 0.075 m at
-x = -4.425 + 0.15 r, y = 5.175 + 0.15 c, and an enclosure of cylinders closes the start area behind the grid.
+Two public layouts are read:
+
+- the metrics dataset (dperille/jackal_timer `benchmarking_dataset/`): `grid_files/grid_N.npy` (30x30 occupancy),
+  `path_files/path_N.npy` (A* path of (row, col) cells) and `metrics_files/metrics_N.npy` (5 difficulty metrics);
+- the BARN Challenge repository (Daffan/the-barn-challenge `jackal_helper/worlds/BARN/`): Gazebo `world_N.world`
+  files whose `unit_cylinder_*` models hold the cylinders' poses and radii, plus `path_files/path_N.npy`.
+  The repository root or its `jackal_helper/worlds/BARN` folder may be given.
+
+The data is never shipped with appl: the folder is found with `find_barn_root`. Geometry follows the dataset
+README: cell (r, c) is a cylinder of radius 0.075 m at x = -4.425 + 0.15 r, y = 5.175 + 0.15 c, and an enclosure
+of cylinders closes the start area behind the grid (the Gazebo files hold the same cylinders).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +42,11 @@ BARN_TEST_IDS: tuple[int, ...] = (
 _TEST_SET = frozenset(BARN_TEST_IDS)
 BARN_TRAIN_IDS: tuple[int, ...] = tuple(i for i in range(N_WORLDS) if i not in _TEST_SET)
 
-_FIX = "pass --barn DIR or set APPL_BARN_DIR to a folder in the BARN format (grid_files/, path_files/ ...)"
+_FIX = ("pass --barn DIR or set APPL_BARN_DIR to a BARN folder: the metrics dataset (grid_files/, path_files/) "
+        "or the BARN Challenge's jackal_helper/worlds/BARN (world_N.world, path_files/)")
+GAZEBO_SUBDIR = Path("jackal_helper") / "worlds" / "BARN"
+#: the repository root, for the default ../shared/barn beside it
+_REPO = Path(__file__).resolve().parents[3]
 
 
 def _exact_range(start: float, stop: float, step: float) -> np.ndarray:
@@ -78,9 +90,15 @@ def grid_circles(grid: np.ndarray) -> np.ndarray:
 def world_from_grid(grid: np.ndarray, path: np.ndarray, name: str, start_goal: str = "challenge",
                     meta: dict[str, Any] | None = None) -> World:
     """Build a BARN-style World from a 30x30 grid and its (row, col) path; shared by the loader and the generator."""
+    circles = np.vstack([enclosure_circles(), grid_circles(grid)])
+    return world_from_circles(circles, path, name, start_goal, meta)
+
+
+def world_from_circles(circles: np.ndarray, path: np.ndarray, name: str, start_goal: str = "challenge",
+                       meta: dict[str, Any] | None = None) -> World:
+    """A BARN World from its (n, 3) cylinders (x, y, radius) and its (row, col) path (start, goal, reference)."""
     if start_goal not in START_GOAL_MODES:
         raise WorldError(f"unknown start_goal {start_goal!r}; use one of {', '.join(START_GOAL_MODES)}")
-    circles = np.vstack([enclosure_circles(), grid_circles(grid)])
     path_xy = np.round(cell_centres(path), 6)
     if start_goal == "challenge":
         start = Pose2D(-2.25, 3.0, math.pi / 2)
@@ -96,20 +114,40 @@ def world_from_grid(grid: np.ndarray, path: np.ndarray, name: str, start_goal: s
     return World(name, circles, np.zeros((0, 4)), start, goal, reference_path=reference, meta=full_meta)
 
 
+def barn_layout(folder: Path) -> str | None:
+    """"metrics" (grid_files/), "gazebo" (world_N.world files) or None for a folder in neither BARN layout."""
+    if (folder / "grid_files").is_dir():
+        return "metrics"
+    if folder.is_dir() and any(folder.glob("world_*.world")):
+        return "gazebo"
+    return None
+
+
 def find_barn_root(root: str | Path | None = None) -> Path:
-    """The BARN folder: `root`, else $APPL_BARN_DIR, else ../shared/barn beside the repository or the cwd."""
+    """The BARN folder: `root`, else $APPL_BARN_DIR, else ../shared/barn beside the repository or the cwd.
+
+    A BARN Challenge checkout is accepted at its root too (its jackal_helper/worlds/BARN folder is used).
+    """
     if root is not None:
         candidates = [Path(root)]
     elif os.environ.get("APPL_BARN_DIR"):
         candidates = [Path(os.environ["APPL_BARN_DIR"])]
     else:
-        candidates = [Path(__file__).resolve().parents[3] / ".." / "shared" / "barn",
-                      Path.cwd() / ".." / "shared" / "barn"]
+        candidates = []
+        for cand in (_REPO / ".." / "shared" / "barn", Path.cwd() / ".." / "shared" / "barn"):
+            if cand.resolve() not in [c.resolve() for c in candidates]:
+                candidates.append(cand)
     for cand in candidates:
-        if (cand / "grid_files").is_dir():
-            return cand.resolve()
-    tried = ", ".join(str(c) for c in candidates)
-    raise WorldError(f"no BARN dataset found (tried {tried}: missing or without grid_files/); {_FIX}")
+        for folder in (cand, cand / GAZEBO_SUBDIR):
+            if barn_layout(folder):
+                return folder.resolve()
+    tried = ", ".join(str(c.resolve()) for c in candidates)
+    if len(candidates) == 1 and candidates[0].is_dir():
+        why = ("a folder in neither BARN layout: no grid_files/ (metrics dataset) and no world_N.world files "
+               "(BARN Challenge)")
+    else:
+        why = "not found"
+    raise WorldError(f"no BARN dataset at {tried} ({why}); {_FIX}")
 
 
 def _load_array(file: Path, shape: tuple[int | None, ...], kind: str) -> np.ndarray:
@@ -117,8 +155,10 @@ def _load_array(file: Path, shape: tuple[int | None, ...], kind: str) -> np.ndar
         raise WorldError(f"BARN file {file} is missing; {_FIX}")
     try:
         arr = np.load(file, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise WorldError(f"BARN file {file} is not a readable .npy file ({exc})") from exc
+    except (OSError, ValueError, EOFError) as exc:
+        why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise WorldError(f"BARN file {file} is not a readable .npy file ({why}); it may be truncated: "
+                         "fetch it again") from None
     ok_shape = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
     ok_kind = arr.dtype.kind in kind
     if not (ok_shape and ok_kind):
@@ -128,21 +168,58 @@ def _load_array(file: Path, shape: tuple[int | None, ...], kind: str) -> np.ndar
     return arr
 
 
+def _check_path(path: np.ndarray, path_file: Path) -> None:
+    if len(path) == 0 or path.min() < 0 or path.max() >= GRID_SHAPE[0]:
+        raise WorldError(f"BARN file {path_file} must hold (row, col) cells inside the 30x30 grid")
+
+
+def load_gazebo_cylinders(file: Path) -> np.ndarray:
+    """(n, 3) cylinders (x, y, radius) of the `unit_cylinder*` models of a BARN Challenge Gazebo world file."""
+    if not file.is_file():
+        raise WorldError(f"BARN file {file} is missing; {_FIX}")
+    try:
+        root = ET.parse(file).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise WorldError(f"BARN file {file} is not a readable Gazebo world ({exc}); it may be truncated: "
+                         "fetch it again") from None
+    world = root.find("world")
+    rows = []
+    # Only the <world>'s own models: its <state> block repeats every pose.
+    for model in (world.findall("model") if world is not None else []):
+        if not model.get("name", "").startswith("unit_cylinder"):
+            continue
+        pose, radius = model.find("pose"), model.find("link/collision/geometry/cylinder/radius")
+        try:
+            x, y = (float(v) for v in (pose.text or "").split()[:2])  # type: ignore[union-attr]
+            r = float(radius.text)  # type: ignore[union-attr, arg-type]
+        except (AttributeError, TypeError, ValueError):
+            raise WorldError(f"BARN file {file}: model {model.get('name')!r} has no readable pose or cylinder "
+                             "radius") from None
+        rows.append((x, y, r))
+    if not rows:
+        raise WorldError(f"BARN file {file} holds no unit_cylinder models; is it a BARN Challenge world?")
+    return np.round(np.array(rows, dtype=np.float64), 6)
+
+
 def load_barn_world(index: int, root: str | Path | None = None, start_goal: str = "challenge") -> World:
     """BARN world `index` (0..299) with the BARN Challenge ("challenge") or APPLR ("applr") start and goal."""
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= int(index) < N_WORLDS:
         raise WorldError(f"BARN world index must be an integer in 0..{N_WORLDS - 1} (got {index!r})")
     index = int(index)
     base = find_barn_root(root)
-    grid_file = base / "grid_files" / f"grid_{index}.npy"
     path_file = base / "path_files" / f"path_{index}.npy"
+    meta: dict[str, Any] = {"source": "barn", "index": index, "split": "test" if index in _TEST_SET else "train"}
+    if barn_layout(base) == "gazebo":
+        circles = load_gazebo_cylinders(base / f"world_{index}.world")
+        path = _load_array(path_file, (None, 2), "iu")
+        _check_path(path, path_file)
+        return world_from_circles(circles, path, f"barn:{index}", start_goal, meta)
+    grid_file = base / "grid_files" / f"grid_{index}.npy"
     grid = _load_array(grid_file, GRID_SHAPE, "iub")
     if not np.isin(grid, (0, 1)).all():
         raise WorldError(f"BARN file {grid_file} must contain only 0 and 1")
     path = _load_array(path_file, (None, 2), "iu")
-    if len(path) == 0 or path.min() < 0 or path.max() >= GRID_SHAPE[0]:
-        raise WorldError(f"BARN file {path_file} must hold (row, col) cells inside the 30x30 grid")
-    meta: dict[str, Any] = {"source": "barn", "index": index, "split": "test" if index in _TEST_SET else "train"}
+    _check_path(path, path_file)
     metrics_file = base / "metrics_files" / f"metrics_{index}.npy"
     if metrics_file.exists():
         meta["metrics"] = [float(v) for v in _load_array(metrics_file, (5,), "f")]
