@@ -45,7 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     from appl.eval.runner import TaskError
 
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return code
     except ApplError as exc:
         print(f"appl {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -55,6 +57,25 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (`appl worlds list ... | head`): stop quietly, like a Unix tool
+        _silence_stdout()
+        return 141
+    except OSError as exc:  # a file the command could not read or write: one line, no traceback
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"appl {args.command}: error:{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

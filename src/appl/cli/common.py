@@ -1,8 +1,11 @@
-"""What every command shares: the user-error type, parameter sets from the command line, the BARN flag."""
+"""What every command shares: the user-error type, parameter sets from the command line, the BARN flag, and the
+output-path checks every command makes before its work."""
 
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -39,3 +42,32 @@ def space_named(name: str) -> ParamSpace:
 
 def add_barn_flag(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--barn", metavar="DIR", help="BARN dataset folder (default: $APPL_BARN_DIR or ../shared/barn)")
+
+
+def _first_existing(path: Path) -> Path:
+    anc = path
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    return anc
+
+
+def check_out_dir(path: str | Path, flag: str = "--out") -> Path:
+    """An output folder that exists or can be created, checked before any work (nothing is created here)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise CliError(f"{flag} {path}: this is a file, not a folder; give a folder name (or move the file away)")
+    anc = _first_existing(p)
+    if not anc.is_dir():
+        raise CliError(f"{flag} {path}: cannot create the folder, {anc} is a file; give another folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise CliError(f"{flag} {path}: cannot write into {anc} (permission denied); give another folder")
+    return p
+
+
+def check_out_file(path: str | Path, flag: str = "--out") -> Path:
+    """An output file that can be written, checked before any work: not a folder, its folder creatable."""
+    p = Path(path)
+    if p.is_dir():
+        raise CliError(f"{flag} {path}: this is a folder; give a file name, e.g. {p / 'params.yaml'}")
+    check_out_dir(p.parent, flag=f"{flag} {path}: its folder")
+    return p

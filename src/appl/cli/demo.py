@@ -18,7 +18,9 @@ def add(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from appl.cli.common import check_out_dir
     from appl.demo import run_demo
 
+    check_out_dir(args.out)
     run_demo(out=Path(args.out), n_worlds=args.worlds, seed=args.seed, quick=args.quick, workers=args.workers)
     return 0

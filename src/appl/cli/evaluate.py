@@ -55,6 +55,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from appl.eval.runner import evaluate
     from appl.policies.registry import parse_policy_arg
 
+    from appl.cli.common import check_out_dir
+
+    if args.out:
+        check_out_dir(args.out)
     protocol = get_protocol(args.protocol)
     changes = {}
     if args.time_limit is not None:
@@ -66,7 +70,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     policies = [parse_policy_arg(p) for p in (args.policy or ["default"])]
     backend = "ray" if args.ray is not None else "local"
     address = None if args.ray in (None, "local") else args.ray
-    out = Path(args.out) if args.out else Path("runs") / "eval" / protocol.name
+    out = Path(args.out) if args.out else check_out_dir(Path("runs") / "eval" / protocol.name)
     run = evaluate(policies, protocol, worlds_spec=args.worlds, trials=args.trials, workers=args.workers,
                    out_dir=out, backend=backend, ray_address=address, resume=not args.no_resume,
                    barn_root=args.barn, progress=not args.quiet)

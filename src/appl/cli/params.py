@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from appl.cli.common import parse_params, space_named
+from appl.cli.common import check_out_file, parse_params, space_named
 from appl.nav.params import APPL_SPACE
 
 
@@ -28,6 +28,8 @@ def run(args: argparse.Namespace) -> int:
             kind = "int" if p.integer else "float"
             print(f"  {p.name:18s} {kind:5s} [{p.low:g}, {p.high:g}]  default {p.default:g}")
         return 0
+    if args.out:
+        check_out_file(args.out)
     theta = parse_params(space, args.params, args.set)
     text = space.to_ros_yaml(theta)
     if args.out:

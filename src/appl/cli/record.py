@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from appl.cli.common import CliError, add_barn_flag
+from appl.cli.common import CliError, add_barn_flag, check_out_dir
 
 
 def add(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from appl.datasets.interaction import InteractionDataset
     from appl.world.registry import resolve_worlds
 
+    check_out_dir(args.out)
     worlds = resolve_worlds(args.world, barn_root=args.barn)
     if len(worlds) != 1:
         raise CliError(f"'record' needs one world; {args.world!r} gives {len(worlds)}")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from appl.cli.common import CliError, add_barn_flag, parse_params, space_named
+from appl.cli.common import CliError, add_barn_flag, check_out_dir, parse_params, space_named
 from appl.nav.params import APPL_SPACE
 
 
@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from appl.policies.base import FixedPolicy
     from appl.world.registry import resolve_worlds
 
+    check_out_dir(args.out)  # before the trial, so a bad --out loses nothing
     space = space_named(args.space)
     worlds = resolve_worlds(args.world, barn_root=args.barn)
     if len(worlds) != 1:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from appl.cli.common import CliError, add_barn_flag
+from appl.cli.common import CliError, add_barn_flag, check_out_dir
 
 
 def add(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.method != "applr":
         raise CliError(f"unknown method {args.method!r}; 'appl train' knows: applr")
+    check_out_dir(args.out)
     cfg = APPLRConfig(worlds=args.worlds, total_steps=args.steps, n_envs=args.envs, period=args.period,
                       seed=args.seed, checkpoint_every=args.checkpoint_every)
     path = train_applr(cfg, Path(args.out), resume=not args.no_resume, barn_root=args.barn,

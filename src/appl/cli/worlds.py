@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from appl.cli.common import CliError, add_barn_flag
+from appl.cli.common import CliError, add_barn_flag, check_out_file
 
 
 def add(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +25,10 @@ def add(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from appl.world.registry import resolve_worlds
 
+    if args.action == "save":
+        if not args.out:
+            raise CliError("'worlds save' needs an output file, e.g. appl worlds save gen:seed=3 world.yaml")
+        check_out_file(args.out, flag="output file")
     worlds = resolve_worlds(args.spec, barn_root=args.barn)
     if args.action == "list":
         for w in worlds:

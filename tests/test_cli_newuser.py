@@ -1,0 +1,84 @@
+"""A new user's first commands: bad output paths, pipes, `python -m appl` (one line each, no lost work)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from appl.cli import main
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def _one_line_error(capsys, *words: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "gen:seed=1"],
+    ["evaluate", "--worlds", "gen:seed=1", "--trials", "1", "--workers", "1"],
+    ["demo", "--quick", "--workers", "1"],
+    ["train", "applr", "--worlds", "gen:seed=1", "--steps", "10"],
+    ["record", "gen:seed=1", "--driver", "teleop"],
+])
+def test_an_out_that_is_a_file_is_refused_before_any_work(argv, tmp_path, capsys, monkeypatch):
+    import appl.episode.runner as runner
+
+    def no_work(*a, **k):  # any simulation would be work lost when the output fails afterwards
+        raise AssertionError("simulated before checking --out")
+
+    monkeypatch.setattr(runner, "run_episode", no_work)
+    f = tmp_path / "f"
+    f.write_text("x")
+    assert main(argv + ["--out", str(f)]) == 2
+    _one_line_error(capsys, "this is a file, not a folder")
+    under = f / "sub"
+    assert main(argv + ["--out", str(under)]) == 2
+    _one_line_error(capsys, "cannot create the folder", "is a file")
+
+
+def test_params_export_to_a_folder_or_under_a_file(tmp_path, capsys):
+    d = tmp_path / "d"
+    d.mkdir()
+    assert main(["params", "export", "--out", str(d)]) == 2
+    _one_line_error(capsys, "this is a folder; give a file name")
+    (tmp_path / "f").write_text("x")
+    assert main(["params", "export", "--out", str(tmp_path / "f" / "p.yaml")]) == 2
+    _one_line_error(capsys, "is a file")
+    assert main(["params", "export", "--out", str(tmp_path / "new" / "p.yaml")]) == 0
+    assert (tmp_path / "new" / "p.yaml").read_text().startswith("TrajectoryPlannerROS") or \
+        (tmp_path / "new" / "p.yaml").stat().st_size > 50
+
+
+def test_worlds_save_to_a_folder_is_one_line(tmp_path, capsys):
+    assert main(["worlds", "save", "gen:seed=1", str(tmp_path)]) == 2
+    _one_line_error(capsys, "this is a folder")
+
+
+def test_a_closed_pipe_ends_quietly_and_python_dash_m_appl_is_the_command():
+    # `appl worlds list ... | head -1` once head has left: every write meets a closed pipe
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        p = subprocess.run([sys.executable, "-m", "appl", "worlds", "list", "gen:seed=1"], stdout=write_end,
+                           stderr=subprocess.PIPE, env=_env(), timeout=60)
+    finally:
+        os.close(write_end)
+    err = p.stderr.decode()
+    assert "Traceback" not in err and "BrokenPipe" not in err and p.returncode == 141, err
+    # (that ran `python -m appl`, the command itself)
+    out = subprocess.run([sys.executable, "-m", "appl", "--help"], capture_output=True, text=True, env=_env(),
+                         timeout=60)
+    assert out.returncode == 0 and "usage: appl" in out.stdout
