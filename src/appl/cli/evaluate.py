@@ -51,11 +51,10 @@ def _guard(name: str, func: Callable[[argparse.Namespace], int]) -> Callable[[ar
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from appl.cli.common import check_out_dir
     from appl.eval.report import write_report
     from appl.eval.runner import evaluate
     from appl.policies.registry import parse_policy_arg
-
-    from appl.cli.common import check_out_dir
 
     if args.out:
         check_out_dir(args.out)
