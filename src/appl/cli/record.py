@@ -11,9 +11,12 @@ from appl.cli.common import CliError, add_barn_flag, check_out_dir
 def add(sub: argparse._SubParsersAction) -> None:
     rc = sub.add_parser("record", help="drive a world yourself (keyboard) or with a simulated person; record it")
     rc.add_argument("world", help="one world, e.g. course:appld, barn:12")
-    rc.add_argument("--driver", choices=["keyboard", "teleop"], default="keyboard")
-    rc.add_argument("--kind", choices=["demonstration", "intervention"], default="demonstration")
-    rc.add_argument("--seed", type=int, default=0)
+    rc.add_argument("--driver", choices=["keyboard", "teleop"], default="keyboard",
+                    help="keyboard: you drive in this terminal; teleop: a simulated person drives (default keyboard)")
+    rc.add_argument("--kind", choices=["demonstration", "intervention"], default="demonstration",
+                    help="what the segment is recorded as (an intervention is Type A; default demonstration)")
+    rc.add_argument("--seed", type=int, default=0, help="seed of the simulation (motion noise) and the simulated "
+                    "person (default 0)")
     rc.add_argument("--out", default="runs/demo.appldata", help="dataset folder (appended to; created if new)")
     add_barn_flag(rc)
     rc.set_defaults(func=run)
@@ -42,8 +45,9 @@ def run(args: argparse.Namespace) -> int:
         from appl.humans.record import record_drive
         from appl.humans.teleop import SimulatedTeleoperator
 
+        meta = {"driver": "teleop", **({"type": "A"} if args.kind == "intervention" else {})}
         seg, outcome = record_drive(world, SimulatedTeleoperator(world, seed=args.seed).command, args.seed,
-                                    kind="demonstration")
+                                    kind=args.kind, meta=meta)
     ds = InteractionDataset(args.out, laser={"beams": seg.scan.shape[1]}, create=True)
     i = ds.append(seg)
     print(f"{world.name}: {outcome} after {seg.meta.get('time', 0):.1f} s; segment {i} ({len(seg)} steps) "

@@ -8,6 +8,7 @@ status line shows time, speed, distance to the goal and the nearest obstacle.
 
 from __future__ import annotations
 
+import os
 import select
 import sys
 import time
@@ -48,8 +49,24 @@ class KeyboardDriver:
             self.quit = True
 
 
+def fd_keys(fd: int) -> Iterator[str]:
+    """Non-blocking key presses from file descriptor `fd`: each step yields every key waiting ('' when none),
+    so a burst ("wwwww") is read at once. Reading the descriptor itself (not a buffered file object) matters:
+    select() sees only what the descriptor still holds, not what a Python buffer has already taken from it.
+    The end of the input ends the iterator."""
+    while True:
+        ready, _, _ = select.select([fd], [], [], 0)
+        if not ready:
+            yield ""
+            continue
+        data = os.read(fd, 4096)
+        if not data:
+            return
+        yield data.decode("utf-8", errors="ignore")
+
+
 def terminal_keys() -> Iterator[str]:
-    """Non-blocking key presses from the terminal (raw mode), '' when none is pending."""
+    """Non-blocking key presses from the terminal (cbreak mode), '' when none is pending (see fd_keys)."""
     import termios
     import tty
 
@@ -57,9 +74,7 @@ def terminal_keys() -> Iterator[str]:
     old = termios.tcgetattr(fd)
     try:
         tty.setcbreak(fd)
-        while True:
-            ready, _, _ = select.select([sys.stdin], [], [], 0)
-            yield sys.stdin.read(1) if ready else ""
+        yield from fd_keys(fd)
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
@@ -77,11 +92,12 @@ def drive_with_keys(world: World, keys: Iterator[str], kind: str = "demonstratio
     rec = SegmentRecorder(kind, meta)
     wall0 = time.perf_counter()
     while not sim.done and not drv.quit:
-        for _ in range(8):  # drain pending keys
+        for _ in range(8):  # drain pending keys: each item may hold several (a burst)
             k = next(keys, "q")
             if not k:
                 break
-            drv.key(k)
+            for ch in k:
+                drv.key(ch)
         if drv.quit:
             break
         t = sim.t
