@@ -40,6 +40,7 @@ def test_a_burst_of_keys_is_read_in_one_tick():
 
 def test_teleop_records_an_intervention_when_asked(tmp_path):
     out = tmp_path / "d.appldata"
-    assert main(["record", "course:open+corridor", "--driver", "teleop", "--kind", "intervention", "--out", str(out)]) == 0
+    argv = ["record", "course:open+corridor", "--driver", "teleop", "--kind", "intervention", "--out", str(out)]
+    assert main(argv) == 0
     seg = InteractionDataset(out).segment(0)
     assert seg.kind == "intervention" and seg.meta["type"] == "A" and seg.meta["driver"] == "teleop"
