@@ -55,8 +55,12 @@ def run(args: argparse.Namespace) -> int:
     res = run_episode(world, policy, seed=args.seed, config=cfg)
     out = Path(args.out)
     name = world.name.replace(":", "_").replace("/", "_")
+    if args.policy:
+        label = args.policy.partition("=")[0]
+    else:  # the defaults, or what changed them
+        label = ", ".join(([Path(args.params).name] if args.params else []) + (args.set or [])) or "default"
     png = render_run(out / f"{name}_seed{args.seed}.png", world, res, res.stack.global_, res.stack.plan,
-                     res.stack.padded, space.names)
+                     res.stack.padded, space.names, policy=label)
     import io
 
     from appl.meta import write_bytes_atomic

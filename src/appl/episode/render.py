@@ -4,6 +4,7 @@ and the parameter profile over time. Headless (Agg)."""
 from __future__ import annotations
 
 import io
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -19,7 +20,8 @@ from appl.world.world import World  # noqa: E402
 
 def _atomic_savefig(fig, path: str | Path, dpi: int) -> None:
     buf = io.BytesIO()
-    fig.savefig(buf, dpi=dpi, format=Path(path).suffix.lstrip(".") or "png")
+    # bbox_inches="tight": the saved picture grows to hold every label, so nothing is clipped at its edges
+    fig.savefig(buf, dpi=dpi, format=Path(path).suffix.lstrip(".") or "png", bbox_inches="tight", pad_inches=0.1)
     plt.close(fig)
     write_bytes_atomic(path, buf.getvalue())
 
@@ -71,12 +73,32 @@ def draw_run(ax, world: World, log: dict, costmap=None, plan: np.ndarray | None 
     ax.set_xlim(b[0] - 0.5, b[2] + 0.5)
     ax.set_ylim(b[1] - 0.5, b[3] + 0.5)
     ax.set_aspect("equal")
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
+    ax.tick_params(labelsize=7)
     ax.legend(loc="upper right", fontsize=6)
 
 
+def run_title(world: World, result, policy: str | None = None) -> str:
+    """The picture's title: the world, the policy and the outcome."""
+    who = f"{world.name}, policy {policy}" if policy else world.name
+    return (f"{who}, seed {result.seed}\n{result.outcome} in {result.time:.1f} s, "
+            f"{result.n_recoveries} recoveries")
+
+
+def wrap_title(title: str, width: int) -> str:
+    """`title` broken into lines of at most `width` characters, so that it fits over its axes."""
+    return "\n".join(textwrap.fill(line, width) for line in title.splitlines())
+
+
 def render_run(path: str | Path, world: World, result, costmap=None, plan=None, footprint=None,
-               param_names: tuple[str, ...] | None = None, title: str | None = None, dpi: int = 130) -> Path:
-    """PNG of a run: the map and trajectory, plus the parameter profile when the parameters changed."""
+               param_names: tuple[str, ...] | None = None, title: str | None = None, dpi: int = 130,
+               policy: str | None = None) -> Path:
+    """PNG of a run: the map and trajectory, plus the parameter profile when the parameters changed.
+
+    :param title: the title (default: the world, `policy` and the outcome, see run_title)
+    :param policy: the policy's name for the default title
+    """
     log = result.log
     theta = log.get("theta")
     with_profile = (theta is not None and len(theta) > 1 and param_names is not None
@@ -84,14 +106,13 @@ def render_run(path: str | Path, world: World, result, costmap=None, plan=None, 
     b = world.bounds
     aspect = (b[3] - b[1] + 1) / (b[2] - b[0] + 1)
     h = min(12.0, max(5.0, 4.0 * aspect))
-    fig = plt.figure(figsize=(5 + (5 if with_profile else 0), h))
+    # constrained layout keeps the tick labels, the axis labels, the title and the colour bar inside the figure
+    fig = plt.figure(figsize=(5 + (5 if with_profile else 0), h), layout="constrained")
     ax = fig.add_subplot(1, 2 if with_profile else 1, 1)
     draw_run(ax, world, log, costmap, plan, footprint)
-    ax.set_title(title or f"{world.name}  seed {result.seed}: {result.outcome} in {result.time:.1f} s, "
-                 f"{result.n_recoveries} recoveries", fontsize=8)
+    ax.set_title(wrap_title(title or run_title(world, result, policy), 55), fontsize=8)
     if with_profile:
         plot_param_profile(fig, log, param_names, position=(1, 2, 2))
-    fig.tight_layout()
     _atomic_savefig(fig, path, dpi)
     return Path(path)
 

@@ -105,22 +105,36 @@ def plot_normalised(summary: dict[str, Any], path: Path, dpi: int = 110) -> Path
     return _save(fig, path, dpi)
 
 
-def plot_differences(diffs: dict[str, dict[str, Any]], baseline: str, path: Path, dpi: int = 110) -> Path:
+#: worlds up to which every bar of the per-world difference figure is labelled with its world (beyond: every k-th)
+LABELLED_WORLDS = 60
+
+
+def plot_differences(diffs: dict[str, dict[str, Any]], baseline: str, path: Path, dpi: int = 110,
+                     alpha: float = 0.05) -> Path:
+    """Per-world difference of each method's mean trial time from the baseline's, one bar per world (sorted,
+    labelled with the world's name), coloured by the significance at `alpha`."""
     plt = _plt()
     from matplotlib.patches import Patch
-    fig, axes = plt.subplots(len(diffs), 1, figsize=(7.5, 2.6 * len(diffs)), squeeze=False)
+    n_max = max((len(d["worlds"]) for d in diffs.values()), default=0)
+    width = min(24.0, max(7.5, 0.16 * min(n_max, LABELLED_WORLDS) + 2))
+    fig, axes = plt.subplots(len(diffs), 1, figsize=(width, 3.4 * len(diffs)), squeeze=False, layout="constrained")
     for ax, (m, d) in zip(axes[:, 0], diffs.items()):
         ws = sorted(d["worlds"], key=lambda w: w["diff"])
         ax.bar(range(len(ws)), [w["diff"] for w in ws], width=1.0, color=[COLOURS[w["sig"]] for w in ws])
         ax.axhline(0.0, color="k", lw=0.6)
-        how = "Welch p < alpha" if d["test"] == "welch" else "1 trial: sign of the difference, no test"
+        how = (f"Welch t-test per world, p < {alpha:g}" if d["test"] == "welch"
+               else "1 trial per world: the sign of the difference, no test")
         ax.set_title(f"{m} - {baseline}: per-world mean trial time ({how})", fontsize=9)
         ax.set_ylabel("difference (s)", fontsize=8)
-        ax.set_xlabel("worlds, sorted by difference", fontsize=8)
+        step = max(1, -(-len(ws) // LABELLED_WORLDS))
+        ticks = list(range(0, len(ws), step))
+        ax.set_xticks(ticks, [ws[i]["world"] for i in ticks], rotation=90, fontsize=6)
+        ax.set_xlim(-0.5, len(ws) - 0.5)
+        every = "" if step == 1 else f", every {step}th labelled"
+        ax.set_xlabel(f"worlds, sorted by difference{every}", fontsize=8)
         handles = [Patch(color=c, label=f"{sig} ({sum(1 for w in ws if w['sig'] == sig)})")
                    for sig, c in COLOURS.items()]
         ax.legend(handles=handles, fontsize=7, loc="best")
-    fig.tight_layout()
     return _save(fig, path, dpi)
 
 
@@ -174,7 +188,7 @@ def _gallery(cfg: dict[str, Any], rows: list[dict[str, Any]], summary: dict[str,
             safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in f"{m}_{row['world']}_t{row['trial']}")
             png = render_run(out / "gallery" / f"{safe}.png", worlds[wi], res, res.stack.global_, res.stack.plan,
                              res.stack.padded, policy.space.names,
-                             title=f"{m} on {row['world']} trial {row['trial']} (seed {row['seed']}): "
+                             title=f"{row['world']}, policy {m}, trial {row['trial']} (seed {row['seed']})\n"
                                    f"{res.outcome} in {res.time:.1f} s", dpi=dpi)
             items.append({"policy": m, "world": row["world"], "trial": row["trial"], "seed": row["seed"],
                           "outcome": res.outcome, "time": res.time, "reproduced": same,
@@ -226,7 +240,7 @@ def write_report(run_dir: str | Path, baseline: str | None = None, gallery: int 
 
     figures = [plot_normalised(summary, run / "normalised_time.png", dpi).name]
     if diffs:
-        figures.append(plot_differences(diffs, baseline, run / "per_world_difference.png", dpi).name)
+        figures.append(plot_differences(diffs, baseline, run / "per_world_difference.png", dpi, alpha).name)
     shots, gnotes = _gallery(cfg, rows, summary, gallery, run, barn_root, dpi)
     notes += gnotes
 
