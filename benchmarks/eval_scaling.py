@@ -1,6 +1,6 @@
 """Scaling of the evaluation harness: the same small evaluation with 1 and 2 worker processes, side by side.
 
-    python benchmarks/eval_scaling.py            # 12 BARN worlds (APPLR start/goal; gen:12 without BARN), applr-paper
+    python benchmarks/eval_scaling.py            # 12 BARN worlds (APPLR start/goal; gen:0-11 without BARN), applr-paper
     python benchmarks/eval_scaling.py --quick    # 4 worlds, 20 s time limit
 
 workers=1 runs in the calling process (what `evaluate(workers=1)` does); workers=2 uses a spawn Pool, so its
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
         find_barn_root(args.barn)
         worlds = f"barn:0-{n - 1}"
     except WorldError:
-        worlds = f"gen:{n}"
+        worlds = f"gen:0-{n - 1}"
     policies = [parse_policy_arg("default")]
     print(f"evaluation: {worlds} ({protocol.start_goal} start/goal), protocol {protocol.name}, "
           f"time limit {protocol.time_limit:g} s, 1 trial, policy default")
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     from appl.eval.protocols import episode_config
     from appl.world.registry import resolve_worlds
 
-    warm = resolve_worlds("gen:1@applr")[0]
+    warm = resolve_worlds("gen:seed=0@applr")[0]
     run_episode(warm, None, 0, dataclasses.replace(episode_config(protocol), time_limit=1.0))
 
     results = {}

@@ -45,7 +45,7 @@ def _env(time_limit: float):
     from appl.envs.meta_env import MetaEnvConfig
     from appl.episode.runner import EpisodeConfig
 
-    return MetaEnvConfig(worlds="gen:1", period=0.5, progress_axis="y", collision_penalty=35.0,
+    return MetaEnvConfig(worlds="gen:seed=0", period=0.5, progress_axis="y", collision_penalty=35.0,
                          episode=EpisodeConfig(time_limit=time_limit))
 
 
@@ -84,7 +84,7 @@ def test_a_neural_policy_runs_through_the_evaluation_harness(tmp_path):
     torch.manual_seed(1)
     path = NeuralPolicy(mlp(729, (16,), 8), APPL_SPACE, arch=(16,)).save(tmp_path / "p.pt")
     spec = parse_policy_arg(f"learned=neural:{path}")
-    run = evaluate([fixed_spec("default"), spec], get_protocol("barn-challenge"), worlds_spec="gen:1", trials=1,
+    run = evaluate([fixed_spec("default"), spec], get_protocol("barn-challenge"), worlds_spec="gen:seed=0", trials=1,
                    workers=1, out_dir=tmp_path / "run", progress=False)
     rows = read_rows(run / "rows.csv").rows
     assert sorted(r["policy"] for r in rows) == ["default", "learned"]

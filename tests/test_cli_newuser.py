@@ -82,3 +82,25 @@ def test_a_closed_pipe_ends_quietly_and_python_dash_m_appl_is_the_command():
     out = subprocess.run([sys.executable, "-m", "appl", "--help"], capture_output=True, text=True, env=_env(),
                          timeout=60)
     assert out.returncode == 0 and "usage: appl" in out.stdout
+
+
+def test_gen_specs_read_like_barn_specs(capsys):
+    import warnings
+
+    from appl.world.registry import GenSpecWarning, resolve_worlds, world_spec
+
+    assert [w.name for w in resolve_worlds("gen:3-5")] == ["gen:3", "gen:4", "gen:5"]  # like barn:3-5
+    assert [w.name for w in resolve_worlds("gen:0-1,7-7")] == ["gen:0", "gen:1", "gen:7"]
+    # the older count form still works, and says the new form
+    with pytest.warns(GenSpecWarning, match=r"write gen:0-2$"):
+        assert [w.name for w in resolve_worlds("gen:3")] == ["gen:0", "gen:1", "gen:2"]
+    with pytest.warns(GenSpecWarning, match=r"write gen:100-101,fill=0.25@applr"):
+        resolve_worlds("gen:2,fill=0.25,seed0=100@applr")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        w = resolve_worlds("gen:5-5,fill=0.25@applr")[0]
+    assert [x.circles.tolist() for x in resolve_worlds(world_spec(w))] == [w.circles.tolist()]
+    # `appl run` on several worlds suggests one it can run, not a BARN world a new user may not have
+    assert main(["run", "gen:2-4"]) == 2
+    err = _one_line_error(capsys, "gives 3", "gen:seed=2")
+    assert "barn:" not in err

@@ -38,7 +38,7 @@ from appl.eval.report import compare_runs, write_report
 from appl.policies.base import FixedPolicy
 from appl.policies.registry import PolicyError
 
-TINY = dataclasses.replace(get_protocol("applr-paper"), name="tiny", worlds="gen:2@applr", time_limit=6.0,
+TINY = dataclasses.replace(get_protocol("applr-paper"), name="tiny", worlds="gen:0-1@applr", time_limit=6.0,
                            failure_penalty=4.0, trials=2, description="test protocol")
 POLICIES = ["default", "fast:max_vel_x=1.5,max_vel_theta=2.5"]
 
@@ -85,7 +85,7 @@ def test_protocol_registry_and_rules():
     assert barn_score(True, 90.0, 5.0) == pytest.approx(5.0 / 40.0)
     assert barn_score(False, 20.0, 5.0) == 0.0
     assert worlds_for(applr, "barn:test") == "barn:test@applr"
-    assert worlds_for(get_protocol("barn-challenge"), "gen:3") == "gen:3"
+    assert worlds_for(get_protocol("barn-challenge"), "gen:0-2") == "gen:0-2"
     with pytest.raises(EvalError, match="@challenge.*applr-paper"):
         worlds_for(applr, "barn:test@challenge")
     with pytest.raises(EvalError, match="trials"):
@@ -156,7 +156,7 @@ def test_a_changed_policy_file_is_another_policy(tmp_path, capsys):
     register_policy_kind("testkind", lambda spec: FixedPolicy(name=spec.name), help="a test kind")
     weights = tmp_path / "w.bin"
     weights.write_bytes(b"first")
-    one = dataclasses.replace(TINY, worlds="gen:1@applr", trials=1, time_limit=2.0)
+    one = dataclasses.replace(TINY, worlds="gen:seed=0@applr", trials=1, time_limit=2.0)
     run = tmp_path / "run"
     evaluate([parse_policy_arg(f"learned=testkind:{weights}")], one, out_dir=run, workers=1, progress=False)
     weights.write_bytes(b"relearned")
@@ -313,7 +313,7 @@ def test_resume_refuses_other_config(clean_run, tmp_path):
         run_tiny(run, trials=3)
     with pytest.raises(EvalError, match="different evaluation.*policies"):
         evaluate([parse_policy_arg("default")], TINY, out_dir=run, workers=1, progress=False)
-    one = dataclasses.replace(TINY, worlds="gen:1@applr", trials=1, time_limit=2.0)
+    one = dataclasses.replace(TINY, worlds="gen:seed=0@applr", trials=1, time_limit=2.0)
     evaluate([parse_policy_arg("default")], one, out_dir=run, workers=1, progress=False, resume=False)
     assert len(read_rows(run / "rows.csv").rows) == 1 and not (run / "report.md").exists()
 
@@ -391,7 +391,7 @@ def test_report_files(clean_run, tmp_path):
 def test_compare_runs(clean_run, tmp_path):
     text = compare_runs(clean_run, clean_run, echo=False)
     assert "A:default" in text and "B:fast" in text and "B vs A" in text
-    other = evaluate([parse_policy_arg("default")], dataclasses.replace(TINY, worlds="gen:1@applr", trials=1,
+    other = evaluate([parse_policy_arg("default")], dataclasses.replace(TINY, worlds="gen:seed=0@applr", trials=1,
                                                                         time_limit=2.0),
                      out_dir=tmp_path / "one", workers=1, progress=False)
     with pytest.raises(EvalError, match="different worlds"):

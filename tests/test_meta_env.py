@@ -27,7 +27,7 @@ def test_passes_gymnasium_env_checker(env):
 
 
 def test_registered_id_makes_the_env():
-    cfg = MetaEnvConfig(worlds="gen:1", period=1.0, episode=EpisodeConfig(time_limit=4.0))
+    cfg = MetaEnvConfig(worlds="gen:seed=0", period=1.0, episode=EpisodeConfig(time_limit=4.0))
     e = gym.make("appl/MetaNav-v0", config=cfg)
     obs, info = e.reset(seed=0)
     assert obs.shape == (720 + 1 + 8,) and info["world"] == "gen:0"

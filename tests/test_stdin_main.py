@@ -9,7 +9,7 @@ from appl.policies.registry import fixed_spec
 from appl.eval.runner import evaluate
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    run = evaluate([fixed_spec("default")], "applr-paper", worlds_spec="gen:2", trials=1, workers=2,
+    run = evaluate([fixed_spec("default")], "applr-paper", worlds_spec="gen:0-1", trials=1, workers=2,
                    out_dir=OUT, progress=False)
 print(sum(1 for _ in open(run / "rows.csv")) - 1, any("stdin" in str(w.message) for w in caught))
 """

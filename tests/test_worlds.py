@@ -466,16 +466,16 @@ def test_check_world_and_rasterize() -> None:
 
 
 def test_registry_specs_and_errors(tmp_path: Path) -> None:
-    assert [w.meta["seed"] for w in resolve_worlds("gen:3")] == [0, 1, 2]
+    assert [w.meta["seed"] for w in resolve_worlds("gen:0-2")] == [0, 1, 2]
     assert [w.meta["seed"] for w in resolve_worlds("gen:seed=5")] == [5]
-    worlds = resolve_worlds("gen:2,fill=0.25,passes=2,seed0=100")
+    worlds = resolve_worlds("gen:100-101,fill=0.25,passes=2")
     assert [(w.meta["seed"], w.meta["fill"], w.meta["passes"]) for w in worlds] == [(100, 0.25, 2), (101, 0.25, 2)]
     assert resolve_worlds("gen:seed=1@applr")[0].meta["start_goal"] == "applr"
     assert resolve_worlds("course:appld")[0].name == "course:appld"
     assert resolve_worlds("course:all,seed=2")[0].meta["seed"] == 2
     assert [r["kind"] for r in resolve_worlds("course:open+curve:right+corridor")[0].meta["regions"]] == [
         "open", "curve", "corridor"]
-    with pytest.raises(WorldError, match="accepted forms: .*barn:N.*gen:N.*course:NAME"):
+    with pytest.raises(WorldError, match="accepted forms: .*barn:N.*gen:A-B.*course:NAME"):
         resolve_worlds("bogus")
     with pytest.raises(WorldError, match="known courses: appld, appli-train, appli-unseen, all"):
         resolve_worlds("course:nope")

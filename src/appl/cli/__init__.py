@@ -1,7 +1,7 @@
 """The `appl` command. Subcommands mirror the library, one module each:
 
   appl demo                     the main job: default planner vs learned parameters on generated worlds
-  appl worlds list|save SPEC    list worlds (barn:test, gen:5, course:appld, a world file, a ROS map ...) or save one
+  appl worlds list|save SPEC    list worlds (barn:test, gen:0-4, course:appld, a world file, a ROS map ...) or save one
   appl run WORLD                run one world, save its picture and its log
   appl params show|export       the parameter space Theta, or a parameter set as a ROS YAML
   appl bench [--quick]          speed figures of the simulator and the navigation stack
@@ -41,11 +41,18 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    import warnings
+
     from appl.errors import ApplError
     from appl.eval.runner import TaskError
 
+    def one_line(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"appl {args.command}: warning: {message}", file=sys.stderr)
+
     try:
-        code = int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = one_line
+            code = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
         return code
     except ApplError as exc:

@@ -136,7 +136,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
                    help="evaluation protocol (default barn-challenge; list below)")
     e.add_argument("--policy", action="append", metavar="SPEC",
                    help="a policy to evaluate (repeatable; default: 'default'); syntax below")
-    e.add_argument("--worlds", metavar="SPEC", help="world spec instead of the protocol's (barn:test, gen:20, "
+    e.add_argument("--worlds", metavar="SPEC", help="world spec instead of the protocol's (barn:test, gen:0-19, "
                    "course:appld ...); the protocol's start/goal is applied to barn:/gen: worlds")
     e.add_argument("--trials", type=_positive_int, metavar="N", help="trials per world and policy (default: the "
                    "protocol's)")

@@ -30,7 +30,10 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     worlds = resolve_worlds(args.world, barn_root=args.barn)
     if len(worlds) != 1:
-        raise CliError(f"'record' needs one world; {args.world!r} gives {len(worlds)}")
+        from appl.world.registry import world_spec
+
+        raise CliError(f"'record' needs one world; {args.world!r} gives {len(worlds)}: name one, e.g. "
+                       f"{world_spec(worlds[0])}")
     world = worlds[0]
     if args.driver == "keyboard":
         if not sys.stdin.isatty():

@@ -40,7 +40,10 @@ def run(args: argparse.Namespace) -> int:
     space = space_named(args.space)
     worlds = resolve_worlds(args.world, barn_root=args.barn)
     if len(worlds) != 1:
-        raise CliError(f"'run' needs one world; {args.world!r} gives {len(worlds)} (try e.g. barn:12)")
+        from appl.world.registry import world_spec
+
+        raise CliError(f"'run' needs one world; {args.world!r} gives {len(worlds)}: name one, e.g. "
+                       f"{world_spec(worlds[0])}")
     world = worlds[0]
     if args.policy:
         from appl.policies.registry import build_policy, parse_policy_arg

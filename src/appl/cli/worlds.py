@@ -14,7 +14,7 @@ def add(sub: argparse._SubParsersAction) -> None:
     w = sub.add_parser("worlds", help="list or save worlds", formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="world specs:\n" + list_world_sources())
     w.add_argument("action", choices=["list", "save"])
-    w.add_argument("spec", help="world spec, e.g. barn:test, gen:5, course:appld, world.yaml")
+    w.add_argument("spec", help="world spec, e.g. barn:test, gen:0-4, course:appld, world.yaml")
     w.add_argument("out", nargs="?", help="output file for 'save' (.yaml/.json world file)")
     w.add_argument("--ros-map", action="store_true", help="save as a ROS map_server map (PGM + YAML)")
     add_barn_flag(w)
@@ -36,7 +36,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(worlds)} world(s)")
         return 0
     if len(worlds) != 1:
-        raise CliError(f"'worlds save' needs a spec naming one world; {args.spec!r} gives {len(worlds)}")
+        from appl.world.registry import world_spec
+
+        raise CliError(f"'worlds save' needs a spec naming one world; {args.spec!r} gives {len(worlds)}: e.g. "
+                       f"{world_spec(worlds[0])}")
     out = Path(args.out)
     if out.suffix in (".yaml", ".yml") and args.ros_map:
         from appl.world.mapfile import save_ros_map

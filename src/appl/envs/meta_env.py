@@ -44,7 +44,7 @@ class MetaEnvConfig:
     episode: the trial itself (time limit, success rule, local-goal lookahead, robot, laser, stack).
     """
 
-    worlds: str = "gen:20"
+    worlds: str = "gen:0-19"
     period: float = 2.0
     scan_cap: float = 2.0
     c_f: float = 1.0

@@ -5,12 +5,14 @@ Accepted specs:
     barn:train            the 250 APPLR training worlds; barn:test the 50 test worlds; barn:all all 300
     barn:0-9              an inclusive range; barn:1,5,7 or barn:1,10-12 a list of indices and ranges
     barn:test@applr       any barn spec + @applr uses the APPLR start/goal (@challenge, the default: BARN Challenge)
-    gen:10                10 generated BARN-like worlds with seeds 0..9
+    gen:0-9               generated BARN-like worlds with seeds 0..9 (an inclusive range, like barn:0-9;
+                          gen:0-9,20-29 a list of ranges); world gen:N is the one with seed N
     gen:seed=5            one generated world with seed 5
-    gen:10,fill=0.25,passes=2,seed0=100
-                          comma-separated: an optional count (default 1), then key=value options
-                          seed0 (first seed, default 0), seed (one world; no count), fill (0.2), passes (3);
-                          @applr works here too
+    gen:100-109,fill=0.25,passes=2
+                          comma-separated: seed ranges, then key=value options fill (0.2), passes (3),
+                          seed (one world), count and seed0 (count worlds from seed seed0); @applr works too
+    gen:10                the older form: 10 worlds with seeds 0..9 (still read, with a warning naming
+                          gen:0-9, because barn:10 is one world)
     course:appld          a named course (appld, appli-train, appli-unseen, all); course:appld,seed=3
     course:open+corridor+curve:left
                           a custom course from region kinds joined by '+'
@@ -20,6 +22,7 @@ Accepted specs:
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import yaml
@@ -32,7 +35,8 @@ from appl.world.mapfile import load_ros_map
 from appl.world.world import World, WorldError
 
 FORMS = ("barn:N", "barn:train", "barn:test", "barn:all", "barn:A-B", "barn:A-B/STEP", "barn:N,M,...", "barn:...@applr",
-         "gen:N", "gen:seed=S", "gen:N,fill=F,passes=P,seed0=S", "course:NAME", "course:KIND+KIND+...",
+         "gen:A-B", "gen:seed=S", "gen:A-B,fill=F,passes=P", "gen:count=N,seed0=S", "course:NAME",
+         "course:KIND+KIND+...",
          "a world file (.yaml/.yml/.json)", "a ROS map YAML (with an image: key)")
 
 
@@ -42,8 +46,9 @@ def list_world_sources() -> str:
         "World specs:\n"
         "  barn:12 | barn:train (250) | barn:test (50) | barn:all (300) | barn:0-9 | barn:0-297/3 | barn:1,5,7\n"
         "      BARN worlds (needs --barn DIR or APPL_BARN_DIR); add @applr for the APPLR start/goal\n"
-        "  gen:10 | gen:seed=5 | gen:10,fill=0.25,passes=2,seed0=100\n"
-        "      generated BARN-like worlds (count, seed or seed0, fill in (0, 0.6), passes 0..10); @applr works too\n"
+        "  gen:0-9 | gen:seed=5 | gen:100-109,fill=0.25,passes=2 | gen:count=10,seed0=100\n"
+        "      generated BARN-like worlds by seed (world gen:N has seed N; fill in (0, 0.6), passes 0..10);\n"
+        "      @applr works too\n"
         f"  course:NAME[,seed=S]  hand-built courses: {', '.join(COURSES)}\n"
         "  course:open+corridor+gap+curve+uturn+field  a custom course (curve:left, uturn:right ... fix a turn)\n"
         "  FILE.yaml | FILE.yml | FILE.json  an appl world file\n"
@@ -100,17 +105,31 @@ def _barn_ids(sel: str, spec: str) -> list[int]:
     return ids
 
 
+class GenSpecWarning(FutureWarning):
+    """A gen: spec in the older count form (gen:10 = seeds 0..9), which reads unlike barn:10 (one world)."""
+
+
 def _gen(body: str, spec: str) -> list[World]:
     body, mode = _split_mode(body, spec)
-    count, seed0, seed = None, 0, None
+    count, seed0, seed = None, None, None
+    legacy = False
+    ranges: list[int] = []
     fill, passes = 0.2, 3
     for part in (p.strip() for p in body.split(",") if p.strip()):
         key, eq, value = part.partition("=")
         key = key.strip().lower()
         if not eq:
+            lo, dash, hi = key.partition("-")
+            if dash:
+                a, b = _int(lo, spec, "a seed range start"), _int(hi, spec, "a seed range end")
+                if a > b:
+                    raise _unknown(spec, f"range {a}-{b} is empty")
+                ranges.extend(range(a, b + 1))
+                continue
             if count is not None:
-                raise _unknown(spec, "give the count once")
+                raise _unknown(spec, "give the count once (or seed ranges, e.g. gen:0-4,10-14)")
             count = _int(key, spec, "the count")
+            legacy = True
         elif key == "seed":
             seed = _int(value, spec, "seed")
         elif key == "seed0":
@@ -125,16 +144,41 @@ def _gen(body: str, spec: str) -> list[World]:
             except ValueError:
                 raise _unknown(spec, f"fill must be a number, got {value!r}") from None
         else:
-            raise _unknown(spec, f"unknown gen option {key!r}; options: count, seed, seed0, fill, passes")
-    if seed is not None:
-        if count not in (None, 1):
-            raise _unknown(spec, "seed= makes one world; use seed0= with a count")
+            raise _unknown(spec, f"unknown gen option {key!r}; options: seed, count, seed0, fill, passes")
+    if legacy and seed is None and count >= 1:
+        first = seed0 or 0
+        opts = (f",fill={fill:g}" if fill != 0.2 else "") + (f",passes={passes}" if passes != 3 else "")
+        new = f"gen:{first}-{first + count - 1}{opts}" + ("@applr" if mode == "applr" else "")
+        warnings.warn(f"{spec!r}: a bare number in gen: is a count ({count} worlds, seeds {first}.."
+                      f"{first + count - 1}), unlike barn:{count} (one world); write {new}", GenSpecWarning,
+                      stacklevel=3)
+    if ranges:
+        if seed is not None or count is not None or seed0 is not None:
+            raise _unknown(spec, "seed ranges already name the seeds; drop seed=, count= and seed0=")
+        seeds = ranges
+    elif seed is not None:
+        if count not in (None, 1) or seed0 is not None:
+            raise _unknown(spec, "seed= makes one world; use a seed range (gen:100-109) for several")
         seeds = [seed]
     else:
         if count is not None and count < 1:
             raise _unknown(spec, "the count must be >= 1")
-        seeds = list(range(seed0, seed0 + (count or 1)))
+        first = seed0 or 0
+        seeds = list(range(first, first + (count or 1)))
     return [generate_world(s, fill=fill, passes=passes, start_goal=mode) for s in seeds]
+
+
+def world_spec(world: World) -> str:
+    """A spec that gives back exactly `world` (for messages that suggest one world)."""
+    meta = world.meta or {}
+    mode = "@applr" if meta.get("start_goal") == "applr" else ""
+    if meta.get("source") == "generator":
+        opts = "".join([f",fill={meta['fill']:g}" if meta.get("fill", 0.2) != 0.2 else "",
+                        f",passes={meta['passes']}" if meta.get("passes", 3) != 3 else ""])
+        return f"gen:seed={meta['seed']}{opts}{mode}"
+    if meta.get("source") == "barn":
+        return f"barn:{meta['index']}{mode}"
+    return world.name
 
 
 def _course(body: str, spec: str) -> list[World]:
