@@ -104,3 +104,21 @@ def test_gen_specs_read_like_barn_specs(capsys):
     assert main(["run", "gen:2-4"]) == 2
     err = _one_line_error(capsys, "gives 3", "gen:seed=2")
     assert "barn:" not in err
+
+
+def test_parameter_input_errors_are_one_line_and_nothing_is_rounded_silently(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("max_vel_x: [1, 2\nfoo: 3\n")
+    assert main(["params", "export", "--params", str(bad)]) == 2
+    _one_line_error(capsys, "not valid YAML/JSON", "line 2")
+    half = tmp_path / "half.yaml"
+    half.write_text("vx_samples: 4.5\n")
+    assert main(["params", "export", "--params", str(half)]) == 2
+    _one_line_error(capsys, "vx_samples is a whole number", "give 4 or 5")
+    assert main(["params", "export", "--set", "vx_samples=4.5"]) == 2
+    _one_line_error(capsys, "vx_samples is a whole number")
+    from appl.policies.registry import PolicyError, parse_policy_arg
+
+    with pytest.raises(PolicyError, match="vx_samples is a whole number"):
+        parse_policy_arg("fast:vx_samples=4.5")
+    assert main(["params", "export", "--set", "vx_samples=5"]) == 0

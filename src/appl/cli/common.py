@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from appl.errors import ApplError
-from appl.nav.params import SPACES, ParamSpace, load_param_file
+from appl.nav.params import SPACES, ParamSpace, check_whole, load_param_file
 
 
 class CliError(ApplError):
@@ -31,6 +31,7 @@ def parse_params(space: ParamSpace, param_file: str | None, sets: list[str] | No
             values[k] = float(v)
         except ValueError:
             raise CliError(f"--set {k}: {v!r} is not a number") from None
+        check_whole(space, {k: values[k]}, "--set ")
     return space.validate(values, "raise")
 
 

@@ -301,7 +301,7 @@ def load_param_file(path: str, space: ParamSpace = APPL_SPACE) -> np.ndarray:
     except FileNotFoundError:
         raise ParamError(f"parameter file {path!r} not found") from None
     except yaml.YAMLError as exc:
-        raise ParamError(f"parameter file {path!r} is not valid YAML/JSON: {exc}") from None
+        raise ParamError(f"parameter file {path!r} is not valid YAML/JSON: {_yaml_problem(exc)}") from None
     if not isinstance(data, dict):
         raise ParamError(f"parameter file {path!r} must hold a mapping like 'max_vel_x: 1.0'")
     if "move_base" in data:  # flatten our ROS export back to names
@@ -320,4 +320,21 @@ def load_param_file(path: str, space: ParamSpace = APPL_SPACE) -> np.ndarray:
     for k, v in data.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ParamError(f"parameter file {path!r}: {k} must be a number (got {v!r})")
+    check_whole(space, data, f"parameter file {path!r}: ")
     return space.validate(data, "raise")
+
+
+def check_whole(space: ParamSpace, values: dict, where: str = "") -> None:
+    """A user's value for an integer parameter (vx_samples ...) must be whole: refuse 4.5 instead of rounding."""
+    for k, v in values.items():
+        if k in space.names and space.params[space.index(k)].integer and float(v) != round(float(v)):
+            raise ParamError(f"{where}{k} is a whole number (a count of samples), got {v:g}; give "
+                             f"{math.floor(v)} or {math.ceil(v)}")
+
+
+def _yaml_problem(exc: Exception) -> str:
+    """One line of a YAML error: the problem and where (PyYAML's own message spans several lines)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"

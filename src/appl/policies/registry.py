@@ -170,6 +170,12 @@ def _overrides(name: str, text: str, space: ParamSpace) -> dict[str, float]:
             raise PolicyError(f"policy {name!r}: {key}={value.strip()!r} is not a number") from None
     if not out:
         raise PolicyError(f"policy {name!r}: empty override list after ':' (e.g. {name}:max_vel_x=1.5)")
+    from appl.nav.params import check_whole
+
+    try:
+        check_whole(space, out)
+    except ParamError as exc:
+        raise PolicyError(f"policy {name!r}: {exc}") from None
     return out
 
 
