@@ -122,3 +122,25 @@ def test_parameter_input_errors_are_one_line_and_nothing_is_rounded_silently(tmp
     with pytest.raises(PolicyError, match="vx_samples is a whole number"):
         parse_policy_arg("fast:vx_samples=4.5")
     assert main(["params", "export", "--set", "vx_samples=5"]) == 0
+
+
+def test_every_option_has_help_and_the_demo_help_counts_its_policies():
+    from appl.cli import build_parser
+    from appl.demo import demo_policies
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    # `appl experiment` (its name and --workers) is left out until its module gets the same help
+    missing = [f"{name} {' / '.join(a.option_strings) or a.dest}" for name, p in sub.choices.items()
+               if name != "experiment" for a in p._actions if a.dest != "help" and not a.help]
+    assert not missing, missing
+    demo_help = sub.choices["demo"].description or next(a.help for a in sub._choices_actions if a.dest == "demo")
+    assert "two" not in demo_help and "APPLD" in demo_help and "APPLR" in demo_help
+    assert {p.name for p in demo_policies()} <= {"default", "appld-open-space", "applr"}
+
+
+def test_params_show_gives_units(capsys):
+    assert main(["params", "show"]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()[1:]}
+    assert " m/s " in lines["max_vel_x"] and " rad/s " in lines["max_vel_theta"]
+    assert " m " in lines["inflation_radius"] and " count " in lines["vx_samples"]

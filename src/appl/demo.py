@@ -36,7 +36,7 @@ def run_demo(out: Path, n_worlds: int = 6, seed: int = 0, quick: bool = False, w
     trials = 1 if quick else 2
     print(f"appl demo: {len(demo_policies())} policies x {n_worlds} generated worlds x {trials} trial(s), "
           f"BARN Challenge rules (success within 1 m, collision ends the trial, {protocol.time_limit:.0f} s limit)")
-    run = evaluate_or_set_aside(out, demo_policies(), protocol, worlds_spec=f"gen:{n_worlds}", trials=trials,
+    run = evaluate_or_set_aside(out, demo_policies(), protocol, worlds_spec=f"gen:0-{n_worlds - 1}", trials=trials,
                                 workers=workers, progress=True)
     report = write_report(run, baseline="default", gallery=1 if quick else 2)
     print_policy_table(run)

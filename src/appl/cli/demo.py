@@ -7,7 +7,8 @@ from pathlib import Path
 
 
 def add(sub: argparse._SubParsersAction) -> None:
-    d = sub.add_parser("demo", help="the main job: compare two parameter sets on generated worlds, write pictures")
+    d = sub.add_parser("demo", help="the main job: the Jackal defaults against learned parameters (APPLD's open-space "
+                       "set, and the shipped APPLR policy when present) on generated worlds; report and pictures")
     d.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     d.add_argument("--worlds", type=int, default=6, help="number of generated worlds (default 6)")
     d.add_argument("--seed", type=int, default=0, help="seed of the worlds and trials")

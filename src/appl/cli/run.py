@@ -16,11 +16,12 @@ def add(sub: argparse._SubParsersAction) -> None:
     r.add_argument("world", help="one world, e.g. barn:12, gen:seed=3, course:appld, world.yaml")
     r.add_argument("--params", metavar="FILE", help="parameter file (YAML/JSON mapping, or a ROS YAML from appl)")
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="override one parameter (repeatable)")
-    r.add_argument("--space", default=APPL_SPACE.name, help=f"parameter space (default {APPL_SPACE.name})")
+    r.add_argument("--space", default=APPL_SPACE.name, help=f"parameter space (default {APPL_SPACE.name}; "
+                   "see 'appl params show --space NAME')")
     r.add_argument("--policy", metavar="SPEC", help="a parameter policy instead of a fixed set, e.g. "
                    "applr=neural:policy.pt or appld=library:appld.pt (see 'appl evaluate --help')")
     r.add_argument("--period", type=float, default=1.0, help="seconds between parameter decisions (default 1)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=0, help="seed of the trial: laser and motion noise (default 0)")
     r.add_argument("--time-limit", type=float, default=100.0, help="seconds (default 100, BARN Challenge)")
     r.add_argument("--goal-radius", type=float, default=1.0, help="success radius in metres (default 1.0)")
     r.add_argument("--out", default="runs/run", help="output folder (default runs/run)")

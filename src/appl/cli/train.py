@@ -10,12 +10,13 @@ from appl.cli.common import CliError, add_barn_flag, check_out_dir
 
 def add(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="learn a parameter policy (applr: TD3 in the meta-environment)")
-    t.add_argument("method", choices=["applr"])
+    t.add_argument("method", choices=["applr"], help="the learner (applr: TD3, seed Sec. 3)")
     t.add_argument("--worlds", default="barn:train@applr", help="training worlds (default barn:train@applr)")
     t.add_argument("--steps", type=int, default=50_000, help="meta-steps to collect (default 50000)")
     t.add_argument("--envs", type=int, default=0, help="parallel environments (default: all cores)")
     t.add_argument("--period", type=float, default=2.0, help="seconds per parameter decision (seed: 2)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0, help="seed of TD3, the environments and their worlds' trials "
+                   "(default 0)")
     t.add_argument("--checkpoint-every", type=int, default=5000, help="steps between checkpoints")
     t.add_argument("--out", default="runs/applr", help="run folder; rerun to resume from its checkpoint")
     t.add_argument("--no-resume", action="store_true", help="start over even if --out has a checkpoint")

@@ -13,7 +13,8 @@ def add(sub: argparse._SubParsersAction) -> None:
 
     w = sub.add_parser("worlds", help="list or save worlds", formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="world specs:\n" + list_world_sources())
-    w.add_argument("action", choices=["list", "save"])
+    w.add_argument("action", choices=["list", "save"], help="list: one line per world; save: write one world "
+                   "to a file")
     w.add_argument("spec", help="world spec, e.g. barn:test, gen:0-4, course:appld, world.yaml")
     w.add_argument("out", nargs="?", help="output file for 'save' (.yaml/.json world file)")
     w.add_argument("--ros-map", action="store_true", help="save as a ROS map_server map (PGM + YAML)")
