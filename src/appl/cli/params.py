@@ -8,7 +8,6 @@ import sys
 from appl.cli.common import check_out_file, parse_params, space_named
 from appl.nav.params import APPL_SPACE, SPACES
 
-
 #: what each parameter measures (TrajectoryPlannerROS / costmap_2d inflation layer)
 UNITS = {
     "max_vel_x": ("m/s", "top forward speed"),
