@@ -144,3 +144,19 @@ def test_params_show_gives_units(capsys):
     lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()[1:]}
     assert " m/s " in lines["max_vel_x"] and " rad/s " in lines["max_vel_theta"]
     assert " m " in lines["inflation_radius"] and " count " in lines["vx_samples"]
+
+
+def test_the_resume_refusal_says_what_changed():
+    from appl.eval.runner import _differences
+    from appl.policies.registry import parse_policy_arg
+
+    def ident(*specs):
+        return {"policies": sorted(({"name": s.name, "kind": s.kind, "data": s.data} for s in specs),
+                                   key=lambda p: p["name"])}
+
+    old = ident(parse_policy_arg("default"), parse_policy_arg("fast:max_vel_x=1.5"))
+    new = ident(parse_policy_arg("default"), parse_policy_arg("fast:max_vel_x=1.8"))
+    msg = _differences(old, new)
+    assert "fast: " in msg and "theta" in msg and "default" not in msg  # not "['default','fast'] -> [...]"
+    more = ident(parse_policy_arg("default"), parse_policy_arg("fast:max_vel_x=1.5"), parse_policy_arg("slow:max_vel_x=0.3"))
+    assert "slow added" in _differences(old, more)

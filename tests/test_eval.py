@@ -161,7 +161,7 @@ def test_a_changed_policy_file_is_another_policy(tmp_path, capsys):
     evaluate([parse_policy_arg(f"learned=testkind:{weights}")], one, out_dir=run, workers=1, progress=False)
     weights.write_bytes(b"relearned")
     again = [parse_policy_arg(f"learned=testkind:{weights}")]
-    with pytest.raises(RunMismatchError, match="different evaluation.*policies.*files"):
+    with pytest.raises(RunMismatchError, match=r"different evaluation \(policies \(learned: .*sha256.* changed\)"):
         evaluate(again, one, out_dir=run, workers=1, progress=False)
     # experiments set the outdated run aside and evaluate anew
     evaluate_or_set_aside(run, again, one, workers=1, progress=False)

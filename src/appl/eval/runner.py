@@ -306,11 +306,25 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> str:
         elif k == "worlds":
             out.append(f"worlds ({len(old.get(k) or [])} -> {len(new[k])} worlds)")
         elif k == "policies":
-            out.append(f"policies ({[p['name'] for p in old.get(k) or []]} -> {[p['name'] for p in new[k]]}, "
-                       "or their parameters or files)")
+            out.append(f"policies ({_policy_changes(old.get(k) or [], new[k])})")
         else:
             out.append(f"{k} ({old.get(k)!r} -> {new[k]!r})")
     return ", ".join(out)
+
+
+def _policy_changes(old: list[dict[str, Any]], new: list[dict[str, Any]]) -> str:
+    """What changed between two runs' policy lists: policies added or dropped, and for a policy in both, which
+    of its fields (kind, parameters, file, its sha256 ...) differ."""
+    before, after = {p["name"]: p for p in old}, {p["name"]: p for p in new}
+    parts = [f"{n} added" for n in after if n not in before] + [f"{n} dropped" for n in before if n not in after]
+    for n in after:
+        if n in before and before[n] != after[n]:
+            a, b = before[n], after[n]
+            keys = (["kind"] if a.get("kind") != b.get("kind") else []) + sorted(
+                f for f in set(a.get("data", {})) | set(b.get("data", {}))
+                if a.get("data", {}).get(f) != b.get("data", {}).get(f))
+            parts.append(f"{n}: {', '.join(keys) or 'its settings'} changed")
+    return "; ".join(parts) or "their order"
 
 
 class _Lock:
