@@ -158,5 +158,6 @@ def test_the_resume_refusal_says_what_changed():
     new = ident(parse_policy_arg("default"), parse_policy_arg("fast:max_vel_x=1.8"))
     msg = _differences(old, new)
     assert "fast: " in msg and "theta" in msg and "default" not in msg  # not "['default','fast'] -> [...]"
-    more = ident(parse_policy_arg("default"), parse_policy_arg("fast:max_vel_x=1.5"), parse_policy_arg("slow:max_vel_x=0.3"))
+    more = ident(parse_policy_arg("default"), parse_policy_arg("fast:max_vel_x=1.5"),
+                 parse_policy_arg("slow:max_vel_x=0.3"))
     assert "slow added" in _differences(old, more)
