@@ -229,8 +229,12 @@ def test_worse_matrix_synthetic():
     assert pc["A"]["B"] == 50.0 and pc["B"]["A"] == 0.0
     assert pc["A"]["C"] == 75.0 and pc["B"]["C"] == 25.0
     assert pc["C"]["A"] == 0.0 and pc["C"]["B"] == 0.0 and pc["A"]["A"] == 0.0
-    one = worse_matrix(_rows({"A": [[20.0]], "B": [[10.0]]}))
-    assert one["percent"]["A"]["B"] == 0.0 and "1 trial" in one["note"]
+    # 1 trial: the same rule as the better/worse counts (the sign of the difference, stated in the note)
+    one_rows = _rows({"A": [[20.0], [5.0]], "B": [[10.0], [6.0]]})
+    one = worse_matrix(one_rows)
+    assert one["percent"]["A"]["B"] == 50.0 and one["percent"]["B"]["A"] == 50.0 and "1 trial" in one["note"]
+    r = relative_improvement(one_rows, "A", "B")
+    assert one["count"]["A"]["B"] == r["worse"] and one["count"]["B"]["A"] == r["better"] and r["note"] in one["note"]
 
 
 def test_normalised_times():
@@ -251,7 +255,7 @@ def test_relative_improvement():
     assert r["relative"] == pytest.approx(5.0 / 30.0)
     assert r["p_value"] == pytest.approx(sps.ttest_rel([10, 30, 35], [20, 30, 40]).pvalue)
     assert (r["better"], r["worse"], r["per_world_test"]) == (2, 0, "means")
-    assert "impossible" in r["note"] and r["better_pct"] == pytest.approx(200 / 3)
+    assert "no per-world t-test is possible" in r["note"] and r["better_pct"] == pytest.approx(200 / 3)
     noise = [0.0, 0.5, 1.0]
     many = _rows({"dwa": [[20 + e for e in noise], [30 + e for e in noise], [40 + e for e in noise]],
                   "applr": [[10 + e for e in noise], [30.2 + e for e in noise], [48 + e for e in noise]]})

@@ -141,33 +141,36 @@ def paired_t(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
     return t, float(min(1.0, 2.0 * sps.t.sf(abs(t), len(d) - 1)))
 
 
+#: how every per-world table decides when a world has a single trial (stated in the reports)
+ONE_TRIAL_RULE = ("some world has 1 trial, where no per-world t-test is possible: every world is then compared by "
+                  "its mean trial times alone (the sign of the difference, no test)")
+
+
 def _common(g: dict[str, dict[int, list[float]]], m1: str, m2: str) -> list[int]:
     return sorted(set(g.get(m1, {})) & set(g.get(m2, {})))
 
 
 def worse_matrix(rows: Sequence[Row], alpha: float = 0.05, policies: Sequence[str] | None = None) -> dict[str, Any]:
-    """percent[m1][m2] = % of the worlds (run by both) where m1 is significantly worse than m2: a larger mean
-    trial_time and Welch p < alpha. Needs >= 2 trials per world; with 1 trial every entry is 0 (see `note`)."""
+    """percent[m1][m2] = % of the worlds (run by both) where m1 is worse than m2 by the rule of
+    `per_world_difference` (the one rule of every per-world table): a larger mean trial_time and Welch p < alpha;
+    when some world has 1 trial no test is possible, and every world is compared by its means (see `note`)."""
     g = group_times(rows)
     order = _order(rows, policies)
     percent: dict[str, dict[str, float]] = {}
     counts: dict[str, dict[str, int]] = {}
-    min_n = min((len(v) for ws in g.values() for v in ws.values()), default=0)
+    untested = False
     for m1 in order:
         percent[m1], counts[m1] = {}, {}
         for m2 in order:
             common = _common(g, m1, m2)
             k = 0
-            if m1 != m2:
-                for w in common:
-                    a, b = g[m1][w], g[m2][w]
-                    _, p = welch(a, b)
-                    if np.mean(a) > np.mean(b) and p < alpha:
-                        k += 1
+            if m1 != m2 and common:
+                d = per_world_difference(rows, m1, m2, alpha)
+                k = sum(1 for w in d["worlds"] if w["sig"] == "worse")
+                untested |= d["test"] != "welch"
             counts[m1][m2] = k
             percent[m1][m2] = 100.0 * k / len(common) if common else math.nan
-    note = ("" if min_n >= 2 else
-            "some worlds have 1 trial: no per-world t-test is possible there, so they never count as significant")
+    note = ("" if not untested else f"{ONE_TRIAL_RULE}, here as in the better/worse counts")
     return {"policies": order, "alpha": alpha, "percent": percent, "count": counts, "note": note}
 
 
@@ -234,9 +237,7 @@ def relative_improvement(rows: Sequence[Row], method: str, baseline: str, alpha:
     _, p = paired_t(tm, tb)
     better = sum(1 for w in ws if w["sig"] == "better")
     worse = sum(1 for w in ws if w["sig"] == "worse")
-    note = ("" if diff["test"] == "welch" else
-            "1 trial per world in some world: per-world significance is impossible, so 'better'/'worse' compare "
-            "the per-world means directly (no t-test)")
+    note = "" if diff["test"] == "welch" else ONE_TRIAL_RULE
     return {"method": method, "baseline": baseline, "n_worlds": n, "method_time": t_m, "baseline_time": t_b,
             "method_se": float(tm.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
             "baseline_se": float(tb.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan,
