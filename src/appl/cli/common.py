@@ -42,7 +42,12 @@ def space_named(name: str) -> ParamSpace:
 
 
 def add_barn_flag(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--barn", metavar="DIR", help="BARN dataset folder (default: $APPL_BARN_DIR or ../shared/barn)")
+    sp.add_argument("--barn", metavar="DIR", help=BARN_HELP)
+
+
+#: the --barn help of every command
+BARN_HELP = ("BARN dataset folder, the metrics dataset (grid_files/ ...) or a BARN Challenge checkout (its "
+             "jackal_helper/worlds/BARN); default: $APPL_BARN_DIR or ../shared/barn")
 
 
 def _first_existing(path: Path) -> Path:

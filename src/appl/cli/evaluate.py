@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from appl.cli.common import BARN_HELP
 from appl.eval.protocols import EvalError, get_protocol, list_protocols
 from appl.eval.report import print_policy_table
 
@@ -156,7 +157,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--no-report", action="store_true", help="only run the trials (write the report later with "
                    "'appl report')")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
-    e.add_argument("--barn", metavar="DIR", help="BARN dataset folder (default: $APPL_BARN_DIR or ../shared/barn)")
+    e.add_argument("--barn", metavar="DIR", help=BARN_HELP)
     e.set_defaults(func=_guard("evaluate", cmd_evaluate))
 
     r = subparsers.add_parser("report", help="statistics, tables and figures of an evaluation folder",
