@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from appl.cli.common import BARN_HELP
 from appl.eval.protocols import EvalError, get_protocol, list_protocols
 from appl.eval.report import print_policy_table
 
@@ -51,10 +52,13 @@ def _guard(name: str, func: Callable[[argparse.Namespace], int]) -> Callable[[ar
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from appl.cli.common import check_out_dir
     from appl.eval.report import write_report
     from appl.eval.runner import evaluate
     from appl.policies.registry import parse_policy_arg
 
+    if args.out:
+        check_out_dir(args.out)
     protocol = get_protocol(args.protocol)
     changes = {}
     if args.time_limit is not None:
@@ -66,7 +70,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     policies = [parse_policy_arg(p) for p in (args.policy or ["default"])]
     backend = "ray" if args.ray is not None else "local"
     address = None if args.ray in (None, "local") else args.ray
-    out = Path(args.out) if args.out else Path("runs") / "eval" / protocol.name
+    out = Path(args.out) if args.out else check_out_dir(Path("runs") / "eval" / protocol.name)
     run = evaluate(policies, protocol, worlds_spec=args.worlds, trials=args.trials, workers=args.workers,
                    out_dir=out, backend=backend, ray_address=address, resume=not args.no_resume,
                    barn_root=args.barn, progress=not args.quiet)
@@ -133,7 +137,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
                    help="evaluation protocol (default barn-challenge; list below)")
     e.add_argument("--policy", action="append", metavar="SPEC",
                    help="a policy to evaluate (repeatable; default: 'default'); syntax below")
-    e.add_argument("--worlds", metavar="SPEC", help="world spec instead of the protocol's (barn:test, gen:20, "
+    e.add_argument("--worlds", metavar="SPEC", help="world spec instead of the protocol's (barn:test, gen:0-19, "
                    "course:appld ...); the protocol's start/goal is applied to barn:/gen: worlds")
     e.add_argument("--trials", type=_positive_int, metavar="N", help="trials per world and policy (default: the "
                    "protocol's)")
@@ -153,7 +157,7 @@ def add(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--no-report", action="store_true", help="only run the trials (write the report later with "
                    "'appl report')")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
-    e.add_argument("--barn", metavar="DIR", help="BARN dataset folder (default: $APPL_BARN_DIR or ../shared/barn)")
+    e.add_argument("--barn", metavar="DIR", help=BARN_HELP)
     e.set_defaults(func=_guard("evaluate", cmd_evaluate))
 
     r = subparsers.add_parser("report", help="statistics, tables and figures of an evaluation folder",

@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from appl.cli.common import CliError, add_barn_flag
+from appl.cli.common import CliError, add_barn_flag, check_out_dir
 from appl.config import apply_overrides
 
 
 def add(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="learn a parameter policy (applr: TD3 in the meta-environment)")
-    t.add_argument("method", choices=["applr"])
+    t.add_argument("method", choices=["applr"], help="the learner (applr: TD3, seed Sec. 3)")
     t.add_argument("--worlds", default=None, help="training worlds (default barn:train@applr; env.worlds)")
     t.add_argument("--steps", type=int, default=None, help="meta-steps to collect (default 50000; total_steps)")
     t.add_argument("--envs", type=int, default=None, help="parallel environments (default: all cores; n_envs)")
@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.method != "applr":
         raise CliError(f"unknown method {args.method!r}; 'appl train' knows: applr")
+    check_out_dir(args.out)
     flags = {"env.worlds": args.worlds, "total_steps": args.steps, "n_envs": args.envs, "env.period": args.period,
              "seed": args.seed, "checkpoint_every": args.checkpoint_every}
     cfg = apply_overrides(APPLRConfig(), [f"{k}={v}" for k, v in flags.items() if v is not None] + list(args.set))

@@ -153,10 +153,10 @@ def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
     if spec:
         return spec
     if quick:
-        return "barn:0,150@applr" if have_barn else "gen:2"
+        return "barn:0,150@applr" if have_barn else "gen:0-1"
     if not have_barn:
         print("APPLI BARN study: the BARN dataset was not found; using 50 generated BARN-like worlds instead")
-        return "gen:50"
+        return "gen:0-49"
     return "barn:all"
 
 

@@ -52,7 +52,7 @@ class APPLRExperimentConfig:
     def preset(cls, quick: bool = False) -> APPLRExperimentConfig:
         if not quick:
             return cls()
-        env = MetaEnvConfig(worlds="gen:2", period=1.0, progress_axis="y", collision_penalty=35.0,
+        env = MetaEnvConfig(worlds="gen:0-1", period=1.0, progress_axis="y", collision_penalty=35.0,
                             episode=EpisodeConfig(time_limit=10.0))
         return cls(quick=True, worlds="barn:0,8,1", trials=1, time_limit=20.0,
                    applr=APPLRConfig(env=env, total_steps=200, learning_starts=50, batch_size=32,
