@@ -9,6 +9,7 @@
   appl train applr              TD3 in the meta-environment
   appl record WORLD             drive a world (keyboard or a simulated person) and record it
   appl experiment NAME          the papers' experiments
+  appl ui [WORLD]               the browser interface: watch, drive, take over, feedback, learn, deploy
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from appl.cli.common import CliError
 __all__ = ["CliError", "build_parser", "main"]
 
 #: the command modules, in the order of `appl --help`; each has add(subparsers) and sets func=run
-COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment")
+COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment", "ui")
 
 
 def build_parser() -> argparse.ArgumentParser:

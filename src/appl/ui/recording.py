@@ -1,0 +1,144 @@
+"""A segment being recorded from the browser, journaled to disk every second so that a closed tab or a killed
+server loses at most the last second; `recover_journal` turns what a killed server left into segments."""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from appl.datasets.interaction import InteractionDataset, Segment, SegmentRecorder, sub_segment
+from appl.meta import write_bytes_atomic, write_json_atomic
+
+JOURNAL = "journal"  # sub-folder of the dataset holding the recordings in progress
+
+
+class LiveRecording:
+    """One segment in progress (kind as in the interaction format, meta of the segment).
+
+    kind: "demonstration", "intervention" or "observation" (an observation with any feedback is saved as
+    "feedback"). meta: the segment's meta. root: the dataset folder (its journal/ receives the chunks).
+    flush_every: seconds of wall time between journal chunks."""
+
+    def __init__(self, kind: str, meta: dict, root: Path, flush_every: float = 1.0):
+        self.kind = kind
+        self.id = uuid.uuid4().hex[:12]
+        self.meta = {**meta, "recording_id": self.id, "recorded_with": "appl ui"}
+        self.rec = SegmentRecorder(kind, self.meta)
+        self.dir = Path(root) / JOURNAL
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.flush_every = flush_every
+        self.pending: list[tuple] = []
+        self.chunks = 0
+        self.last_flush = time.monotonic()
+        self.scores: list[list[float]] = []  # [t, score in [-1, 1]] from the slider
+        self.n_feedback = {1: 0, -1: 0}
+        self._write_head()
+
+    def __len__(self) -> int:
+        return len(self.rec)
+
+    def _write_head(self) -> None:
+        write_json_atomic(self.dir / f"{self.id}.json", {"kind": self.kind, "meta": self.meta, "scores": self.scores})
+
+    def add(self, t: float, scan, pose, vel, action, goal, plan, feedback: int = 0) -> None:
+        self.rec.add(t, scan, pose, vel, action, goal, plan, feedback)
+        if feedback:
+            self.n_feedback[feedback] += 1
+        self.pending.append((t, np.asarray(scan, np.float32), np.asarray(pose, float)[:3], np.asarray(vel, float)[:2],
+                             np.asarray(action, float)[:2], np.asarray(goal, float)[:2],
+                             np.zeros((0, 2)) if plan is None else np.asarray(plan, float).reshape(-1, 2), feedback))
+        if time.monotonic() - self.last_flush >= self.flush_every:
+            self.flush()
+
+    def score(self, t: float, value: float) -> None:
+        self.scores.append([round(float(t), 3), float(value)])
+        self._write_head()
+
+    def flush(self) -> None:
+        self.last_flush = time.monotonic()
+        if not self.pending:
+            return
+        rows = self.pending
+        self.pending = []
+        plans = [r[6] for r in rows]
+        arrays = {"t": np.array([r[0] for r in rows]), "scan": np.stack([r[1] for r in rows]),
+                  "pose": np.stack([r[2] for r in rows]), "vel": np.stack([r[3] for r in rows]),
+                  "action": np.stack([r[4] for r in rows]), "goal": np.stack([r[5] for r in rows]),
+                  "plan_xy": np.concatenate(plans) if plans else np.zeros((0, 2)),
+                  "plan_len": np.array([len(p) for p in plans]), "feedback": np.array([r[7] for r in rows], np.int8)}
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        write_bytes_atomic(self.dir / f"{self.id}_{self.chunks:05d}.npz", buf.getvalue())
+        self.chunks += 1
+
+    def segment(self, until_t: float | None = None) -> Segment | None:
+        """The recorded steps (those before `until_t` if given) as a segment, None when there are none."""
+        if not len(self.rec):
+            return None
+        seg = self.rec.segment()
+        if until_t is not None:
+            n = int(np.searchsorted(seg.t, until_t, side="left"))
+            if n == 0:
+                return None
+            seg = sub_segment(seg, 0, n) if n < len(seg) else seg
+        if self.scores:
+            seg.meta["scores"] = [s for s in self.scores if until_t is None or s[0] < until_t]
+        if seg.kind == "observation" and (np.any(seg.feedback != 0) or seg.meta.get("scores")):
+            seg.kind = "feedback"
+        return seg
+
+    def close(self, ds: InteractionDataset, until_t: float | None = None, **meta) -> int | None:
+        """Append the segment to the dataset (index of the new segment, None if nothing was recorded) and
+        remove the journal."""
+        seg = self.segment(until_t)
+        i = None
+        if seg is not None:
+            seg.meta.update(meta)
+            i = ds.append(seg)
+        self.discard()
+        return i
+
+    def discard(self) -> None:
+        for p in self.dir.glob(f"{self.id}*"):
+            p.unlink(missing_ok=True)
+
+
+def recover_journal(ds: InteractionDataset) -> list[int]:
+    """Append the recordings a killed server left in the journal (meta recovered: true); returns their indices.
+    A recording already in the index (the server died between appending it and removing its journal) is only
+    removed from the journal."""
+    folder = ds.root / JOURNAL
+    if not folder.is_dir():
+        return []
+    done = {e.get("meta", {}).get("recording_id") for e in ds.index["segments"]}
+    out = []
+    for head in sorted(folder.glob("*.json")):
+        rid = head.stem
+        try:
+            info = json.loads(head.read_text())
+            if rid not in done:
+                rec = SegmentRecorder(info["kind"], {**info["meta"], "recovered": True})
+                for chunk in sorted(folder.glob(f"{rid}_*.npz")):
+                    with np.load(chunk) as z:
+                        off = np.concatenate([[0], np.cumsum(z["plan_len"])])
+                        for k in range(len(z["t"])):
+                            rec.add(z["t"][k], z["scan"][k], z["pose"][k], z["vel"][k], z["action"][k], z["goal"][k],
+                                    z["plan_xy"][off[k]:off[k + 1]], int(z["feedback"][k]))
+                if len(rec):
+                    seg = rec.segment()
+                    if info.get("scores"):
+                        seg.meta["scores"] = info["scores"]
+                    if seg.kind == "observation" and (np.any(seg.feedback != 0) or info.get("scores")):
+                        seg.kind = "feedback"
+                    out.append(ds.append(seg))
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"appl ui: journal {head.name} could not be recovered ({exc}); left in {folder}")
+            continue
+        for p in folder.glob(f"{rid}*"):
+            p.unlink(missing_ok=True)
+    return out
