@@ -64,7 +64,8 @@ def _learn_appli(segs: dict, budget: dict | None, seed: int, log) -> tuple:
     if budget is not None:
         cfg.classifier_epochs = budget["epochs"]
         cfg.classifier_max_factor = 1.0
-    watched = segs.get("observation", []) + segs.get("feedback", [])
+    # watched without intervening: observations and feedback stretches, not those cut off at a takeover
+    watched = segs.get("observation", []) + [s for s in segs.get("feedback", []) if not s.meta.get("before_takeover")]
     policy, info = learn_appli(segs["intervention"], cfg, log=log, observations=watched)
     return policy, {"contexts": len(segs["intervention"]), "seconds": round(float(info.get("seconds", 0.0)), 1)}
 

@@ -76,18 +76,23 @@ class LiveRecording:
         write_bytes_atomic(self.dir / f"{self.id}_{self.chunks:05d}.npz", buf.getvalue())
         self.chunks += 1
 
-    def segment(self, until_t: float | None = None) -> Segment | None:
-        """The recorded steps (those before `until_t` if given) as a segment, None when there are none."""
+    def segment(self, until_t: float | None = None, from_t: float | None = None) -> Segment | None:
+        """The recorded steps (those before `until_t`, from `from_t` on, if given) as a segment, None when there
+        are none."""
         if not len(self.rec):
             return None
         seg = self.rec.segment()
-        if until_t is not None:
-            n = int(np.searchsorted(seg.t, until_t, side="left"))
-            if n == 0:
-                return None
-            seg = sub_segment(seg, 0, n) if n < len(seg) else seg
+        a = 0 if from_t is None else int(np.searchsorted(seg.t, from_t, side="left"))
+        b = len(seg) if until_t is None else int(np.searchsorted(seg.t, until_t, side="left"))
+        if b <= a:
+            return None
+        if (a, b) != (0, len(seg)):
+            seg = sub_segment(seg, a, b)
         if self.scores:
-            seg.meta["scores"] = [s for s in self.scores if until_t is None or s[0] < until_t]
+            seg.meta["scores"] = [s for s in self.scores if (until_t is None or s[0] < until_t)
+                                  and (from_t is None or s[0] >= from_t)]
+            if not seg.meta["scores"]:
+                del seg.meta["scores"]
         if seg.kind == "observation" and (np.any(seg.feedback != 0) or seg.meta.get("scores")):
             seg.kind = "feedback"
         return seg
@@ -102,6 +107,18 @@ class LiveRecording:
             i = ds.append(seg)
         self.discard()
         return i
+
+    def close_at_takeover(self, ds: InteractionDataset, reset_t: float) -> list[int]:
+        """End a watched stretch at a takeover: the steps before the reset point as usual; the steps after it
+        (the problem building up, then rewound) only if the person gave feedback there, as a "feedback"
+        segment with meta before_takeover: true (APPLI leaves those out of its observations)."""
+        out = []
+        tail = self.segment(from_t=reset_t)
+        if tail is not None and tail.kind == "feedback":
+            tail.meta["before_takeover"] = True
+            out.append(ds.append(tail))
+        i = self.close(ds, until_t=reset_t)
+        return out + ([] if i is None else [i])
 
     def discard(self) -> None:
         for p in self.dir.glob(f"{self.id}*"):

@@ -157,16 +157,17 @@ class Session:
         outcome = (sim.outcome or why) if sim is not None else why
         t = sim.t if sim is not None else 0.0
         if self.rec is not None:
-            until = None
             i = self.rec.close(self.ds, outcome=outcome, time=t)
             if i is not None:
                 self.message = f"saved {self.ds.index['segments'][i]['kind']} segment {i}"
             self.rec = None
         if self.watch is not None:
-            until = self.takeover_reset_t if self.mode == "takeover" else None
-            i = self.watch.close(self.ds, until_t=until, outcome=outcome, time=t)
-            if i is not None and not self.message.startswith("saved"):
-                self.message = f"saved {self.ds.index['segments'][i]['kind']} segment {i}"
+            if self.mode == "takeover":
+                self.watch.close_at_takeover(self.ds, self.takeover_reset_t)
+            else:
+                i = self.watch.close(self.ds, outcome=outcome, time=t)
+                if i is not None and not self.message.startswith("saved"):
+                    self.message = f"saved {self.ds.index['segments'][i]['kind']} segment {i}"
             self.watch = None
         self.mode = "idle"
 
@@ -347,7 +348,7 @@ class Session:
         rec, self.rec = self.rec, None
         i = rec.close(self.ds) if rec is not None else None
         if self.watch is not None:
-            self.watch.close(self.ds, until_t=self.takeover_reset_t)
+            self.watch.close_at_takeover(self.ds, self.takeover_reset_t)
         self.watch = LiveRecording("observation", self._meta(), self.ds.root)
         self.mode = "auto"
         self.next_policy = self.sim.t
