@@ -170,7 +170,7 @@ def test_garbage_oversized_and_flooding_messages_are_refused_in_the_page(tmp_pat
         page.evaluate(send, json.dumps({"type": "feedback", "value": 1, "extra": [1] * 10}))
         page.evaluate(send, "x" * 10_000)
         page.evaluate(send, "[" * 3000)
-        expected = ["not valid JSON", "unknown message type", "drive.v = 1e+09 is out of range",
+        expected = ["not valid JSON", "unknown message type", "drive.v = 1e+09 is out of range [-2, 2]",
                     "drive.v must be a number", "speed.value = 100 is out of range", "outside",
                     "take over works while the robot drives itself", "unknown field 'extra'", "message too large"]
         wait_for(page, f"window.appl.stats.errors.length >= {len(expected)}", 10, "all the refusals")
@@ -212,12 +212,16 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
         print(f"\nUI: dropped connection stopped the robot after {stopped_after:.2f} s; {steps} steps recorded")
         proc.send_signal(signal.SIGKILL)  # no shutdown: only the journal survives
         proc.wait(timeout=10)
+        watcher.wait_for_timeout(300)
+        steps = frame(watcher)["rec"]["steps"]  # the last frame the server sent: steps recorded before the kill
         driver.keyboard.up("w")
     with ui_server(tmp_path, "course:appld") as (url, _):
         ds = InteractionDataset(tmp_path / "ds.appldata")
         segs = ds.segments("demonstration")
         assert len(segs) == 1 and segs[0].meta.get("recovered") is True
-        assert steps - 25 <= len(segs[0]) <= steps + 5, (len(segs[0]), steps)  # at most ~1 s (20 steps) lost
+        # at most the last second (20 steps at 20 Hz, +1 for the frame in flight) is lost
+        assert steps - 21 <= len(segs[0]) <= steps + 1, (len(segs[0]), steps)
+        print(f"UI: killed server: {len(segs[0])} of {steps} steps recovered from the journal")
 
 
 def test_two_tabs_see_and_drive_the_same_session(tmp_path, browser):

@@ -70,7 +70,7 @@ def _check_field(mtype: str, name: str, f: Field, value) -> None:
         if f.kind == "int" and value != int(value):
             raise ProtocolError(f"{where} must be an integer, got {value}")
         if not f.low <= value <= f.high:
-            raise ProtocolError(f"{where} = {value} is out of range [{f.low:g}, {f.high:g}]")
+            raise ProtocolError(f"{where} = {value:g} is out of range [{f.low:g}, {f.high:g}]")
     elif f.kind == "str":
         if not isinstance(value, str):
             raise ProtocolError(f"{where} must be a string, got {type(value).__name__}")
