@@ -1,0 +1,175 @@
+"""`appl ui` without a browser: the message checks, the journal, the session's modes and the WebSocket endpoint."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from appl.datasets.interaction import InteractionDataset
+from appl.ui.protocol import MAX_BYTES, ProtocolError, RateLimiter, parse_message
+from appl.ui.recording import LiveRecording, recover_journal
+
+
+def test_good_messages_pass_and_bad_ones_name_the_problem():
+    assert parse_message(json.dumps({"type": "drive", "v": 1.0, "w": -0.5}))["v"] == 1.0
+    assert parse_message('{"type": "takeover", "kind": "B"}')["kind"] == "B"
+    bad = {
+        "not json": "not valid JSON",
+        "[1, 2]": "must be a JSON object",
+        '{"type": "fly"}': "unknown message type 'fly'",
+        '{"type": "drive", "v": 3, "w": 0}': "drive.v = 3 is out of range [-2, 2]",
+        '{"type": "drive", "v": NaN, "w": 0}': "must be finite",
+        '{"type": "drive", "v": true, "w": 0}': "must be a number",
+        '{"type": "drive", "v": 0}': "missing field 'w'",
+        '{"type": "stop", "now": 1}': "unknown field 'now'",
+        '{"type": "takeover", "kind": "C"}': "must be one of A, B",
+        '{"type": "feedback", "value": 0.5}': "must be an integer",
+        '{"type": "pause", "paused": 1}': "must be true or false",
+        '{"type": "world", "spec": 5}': "must be a string",
+        "x" * (MAX_BYTES + 1): "too large",
+        "[" * 2000 + "]" * 2000: "not valid JSON",
+    }
+    for text, why in bad.items():
+        with pytest.raises(ProtocolError, match=why.replace("[", r"\[").replace("(", r"\(")):
+            parse_message(text)
+    with pytest.raises(ProtocolError, match="binary"):
+        parse_message(b"\x00\x01")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.text(max_size=300), st.binary(max_size=50).map(lambda b: b.decode("latin-1")),
+                 st.recursive(st.none() | st.booleans() | st.floats() | st.text(max_size=10),
+                              lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c, max_size=4),
+                              max_leaves=20).map(json.dumps)))
+def test_no_input_gets_past_the_checks_other_than_as_a_protocol_error(text):
+    try:
+        msg = parse_message(text)
+    except ProtocolError:
+        return
+    assert isinstance(msg, dict) and msg["type"] in ("stop", "handback", "cancel", "deploy")  # the field-less ones
+
+
+def test_the_rate_limiter_allows_bursts_then_the_sustained_rate():
+    now = [0.0]
+    lim = RateLimiter(rate=10, burst=20, clock=lambda: now[0])
+    assert sum(lim.allow() for _ in range(50)) == 20
+    now[0] += 1.0
+    assert sum(lim.allow() for _ in range(50)) == 10
+
+
+def _row(k):
+    return (0.05 * k, np.full(720, 2.0, np.float32), [k * 0.01, 0, 0], [0.5, 0], [0.5, 0.1], [5, 0],
+            np.array([[0, 0], [1, 1]], float))
+
+
+def test_the_journal_gives_back_what_a_killed_server_recorded(tmp_path):
+    ds = InteractionDataset(tmp_path / "d", laser={"beams": 720}, create=True)
+    rec = LiveRecording("observation", {"world": "w", "nav_bounds": [0, 0, 1, 1]}, ds.root, flush_every=0.0)
+    for k in range(30):
+        rec.add(*_row(k), feedback=1 if k == 7 else 0)
+    rec.score(0.3, 0.5)
+    # the server dies here: nothing appended, the journal holds every flushed step
+    assert len(ds) == 0
+    ds2 = InteractionDataset(tmp_path / "d")
+    assert recover_journal(ds2) == [0]
+    seg = ds2.segment(0)
+    assert seg.kind == "feedback" and len(seg) == 30 and seg.meta["recovered"] is True
+    assert seg.feedback[7] == 1 and seg.meta["scores"] == [[0.3, 0.5]] and len(seg.plan(3)) == 2
+    assert recover_journal(InteractionDataset(tmp_path / "d")) == []  # the journal is gone
+
+
+def test_a_closed_recording_is_not_recovered_twice(tmp_path):
+    ds = InteractionDataset(tmp_path / "d", laser={"beams": 720}, create=True)
+    rec = LiveRecording("demonstration", {"nav_bounds": [0, 0, 1, 1]}, ds.root, flush_every=0.0)
+    for k in range(5):
+        rec.add(*_row(k))
+    rec.flush()
+    ds.append(rec.segment())  # appended, then the server died before removing the journal
+    assert recover_journal(InteractionDataset(tmp_path / "d")) == []
+    assert len(InteractionDataset(tmp_path / "d")) == 1
+
+
+@pytest.fixture
+def session(tmp_path):
+    from appl.ui.session import Session
+
+    return Session("gen:seed=0", tmp_path / "ds.appldata", root=tmp_path)
+
+
+def _steps(s, n, cmd=None):
+    import time
+
+    for _ in range(n):
+        if cmd is not None:
+            s.drive_cmd, s.drive_wall = cmd, time.monotonic()
+        s.step()
+
+
+def test_a_takeover_rewinds_records_an_intervention_and_hands_back(session):
+    s = session
+    with pytest.raises(ProtocolError, match="Watch first"):
+        s.handle({"type": "takeover", "kind": "A"})
+    s.handle({"type": "start", "mode": "auto"})
+    _steps(s, 60)
+    pose_2s_ago = [h for h in s.history if h[0] <= s.sim.t - 2.0 + 1e-9][-1]
+    s.handle({"type": "takeover", "kind": "A", "rewind": 2.0})
+    assert s.mode == "takeover" and s.sim.robot.state.v == 0.0
+    assert np.allclose(s.sim.pose(), pose_2s_ago[1:4])
+    _steps(s, 30, cmd=(0.5, 0.0))
+    s.handle({"type": "handback"})
+    assert s.mode == "auto"
+    ds = InteractionDataset(s.ds.root)
+    iv = ds.segments("intervention")
+    assert len(iv) == 1 and iv[0].meta["type"] == "A" and len(iv[0]) == 30
+    assert np.allclose(iv[0].action[:, 0], 0.5) and np.allclose(iv[0].meta["reset_state"], pose_2s_ago[1:4])
+    obs = ds.segments("observation")[0]
+    assert obs.t[-1] < iv[0].meta["reset_t"] and len(obs) == 20  # 3 s watched, the last 2 s rewound
+
+
+def test_a_dropped_driver_stops_the_robot(session):
+    s = session
+    s.handle({"type": "start", "mode": "drive"})
+    s.handle({"type": "drive", "v": 1.0, "w": 0.0})
+    _steps(s, 5)
+    assert s.sim.cmd == (1.0, 0.0)
+    s.drive_wall -= 1.0  # no message for a second
+    _steps(s, 1)
+    assert s.sim.cmd == (0.0, 0.0)
+    s.handle({"type": "stop"})
+    assert InteractionDataset(s.ds.root).segments("demonstration")[0].meta["outcome"] == "stopped"
+
+
+def test_world_files_outside_the_folder_and_unknown_learners_are_refused(session):
+    with pytest.raises(ProtocolError, match="outside"):
+        session.handle({"type": "world", "spec": "/etc/hostname"})
+    with pytest.raises(ProtocolError, match="unknown learner"):
+        session.handle({"type": "learn", "learner": "applx"})
+    with pytest.raises(ProtocolError, match="needs at least one demonstration"):
+        session.handle({"type": "learn", "learner": "appld", "budget": "tiny"})
+    with pytest.raises(ProtocolError, match="nothing to deploy"):
+        session.handle({"type": "deploy"})
+
+
+def test_the_websocket_refuses_bad_messages_and_other_sites(session):
+    pytest.importorskip("fastapi")
+    from fastapi.testclient import TestClient
+    from starlette.websockets import WebSocketDisconnect
+
+    from appl.ui.server import create_app
+
+    with TestClient(create_app(session)) as client:
+        with client.websocket_connect("/ws") as ws:
+            assert ws.receive_json()["type"] == "world"
+            ws.send_text("{oops")
+            ws.send_text(json.dumps({"type": "ping", "id": 3}))
+            got = [ws.receive_json() for _ in range(20)]
+            assert any(m["type"] == "error" and "not valid JSON" in m["message"] for m in got)
+            assert {"type": "pong", "id": 3} in got
+        with pytest.raises(WebSocketDisconnect):
+            with client.websocket_connect("/ws", headers={"origin": "http://evil.example"}) as ws:
+                ws.receive_json()
+        assert client.get("/").status_code == 200 and "appl ui" in client.get("/").text
