@@ -173,3 +173,23 @@ def test_the_websocket_refuses_bad_messages_and_other_sites(session):
             with client.websocket_connect("/ws", headers={"origin": "http://evil.example"}) as ws:
                 ws.receive_json()
         assert client.get("/").status_code == 200 and "appl ui" in client.get("/").text
+
+
+def test_a_second_rewind_during_a_takeover_starts_the_intervention_again_further_back(session):
+    s = session
+    s.handle({"type": "start", "mode": "auto"})
+    _steps(s, 100)
+    s.handle({"type": "takeover", "kind": "B", "rewind": 1.0})
+    first_reset = s.takeover_reset_t
+    _steps(s, 10, cmd=(0.4, 0.0))
+    s.handle({"type": "rewind", "seconds": 4.0})
+    assert s.takeover_reset_t == pytest.approx(first_reset - 3.0, abs=0.051)
+    assert len(s.rec) == 0  # the 10 steps after the first reset are dropped
+    _steps(s, 15, cmd=(0.4, 0.0))
+    s.handle({"type": "handback"})
+    ds = InteractionDataset(s.ds.root)
+    iv = ds.segments("intervention")[0]
+    assert len(iv) == 15 and iv.meta["rewind"] == 4.0 and iv.meta["type"] == "B"
+    assert ds.segments("observation")[0].t[-1] < s.takeover_reset_t
+    left = {p.name.split("_")[0].split(".")[0] for p in (s.ds.root / "journal").iterdir()}
+    assert left == {s.watch.id}  # the closed and the discarded recordings left no journal

@@ -241,3 +241,34 @@ def test_two_tabs_see_and_drive_the_same_session(tmp_path, browser):
         a.click("#pause")
         wait_sim(b, 0.5)
         assert health(url)["clients"] == 2
+
+
+FAKE_GAMEPAD = """
+window.__pad = {axes: [0, 0, 0, 0], buttons: Array.from({length: 16}, () => ({pressed: false, value: 0}))};
+navigator.getGamepads = () => [{id: 'fake pad', index: 0, connected: true, axes: window.__pad.axes,
+                                buttons: window.__pad.buttons}];
+"""
+
+
+def test_a_gamepad_drives_and_its_buttons_give_feedback(tmp_path, browser):
+    """The browser's Gamepad API (a scripted pad in place of navigator.getGamepads): the left stick drives, button
+    0 is a thumbs up."""
+    with ui_server(tmp_path, "course:appld") as (url, _):
+        page = browser.new_page()
+        page.add_init_script(FAKE_GAMEPAD)
+        page.goto(url)
+        wait_for(page, "window.appl.S.connected && window.appl.S.frame", 30)
+        assert "fake pad" in page.inner_text("#pad")
+        page.click("#drive")
+        wait_mode(page, "drive")
+        page.evaluate("() => { window.__pad.axes[1] = -1.0; }")  # stick forward: full top speed (1 m/s)
+        wait_for(page, "window.appl.S.frame.vel[0] > 0.9", 10, "the stick to drive")
+        page.evaluate("() => { window.__pad.axes[1] = 0; window.__pad.axes[0] = 0.5; }")  # right, half
+        wait_for(page, "window.appl.S.frame.vel[1] < -0.8 && Math.abs(window.appl.S.frame.vel[0]) < 0.05", 10)
+        page.evaluate("() => { window.__pad.axes[0] = 0; window.__pad.buttons[0].pressed = true; }")
+        wait_for(page, "window.appl.S.frame.feedback.up === 1", 5, "button 0 as a thumbs up")
+        page.click("#stop")
+        wait_mode(page, "idle")
+        demo = InteractionDataset(tmp_path / "ds.appldata").segments("demonstration")[0]
+        assert demo.action[:, 0].max() == pytest.approx(1.0) and demo.action[:, 1].min() == pytest.approx(-1.0)
+        assert (demo.feedback == 1).sum() == 1
