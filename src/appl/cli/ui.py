@@ -37,6 +37,14 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--speed {args.speed} is out of range; use 0.5 to 4")
     if args.time_limit <= 0:
         raise CliError(f"--time-limit must be positive (got {args.time_limit})")
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET) as probe:
+            probe.bind((args.host, args.port))
+    except OSError as exc:
+        raise CliError(f"cannot serve on {args.host}:{args.port} ({exc.strerror}); pick another --port or --host") \
+            from None
     from appl.ui.server import serve
     from appl.ui.session import Session
 

@@ -52,8 +52,8 @@ def check_world_spec(spec: str, root: Path) -> str:
     spec = spec.strip()
     if not spec:
         raise ProtocolError("world.spec is empty; e.g. gen:seed=3 or course:appld")
-    if spec.split(":", 1)[0] in ("barn", "gen", "course"):
-        return spec
+    if spec.split(":", 1)[0] in ("barn", "gen", "course") or not spec.lower().endswith((".yaml", ".yml", ".json")):
+        return spec  # a spec, or something resolve_worlds refuses with the list of accepted forms
     path = (root / spec).resolve()
     if not path.is_relative_to(root.resolve()):
         raise ProtocolError(f"world file {spec!r} is outside {root}; the page may open world files under it only")
@@ -102,11 +102,12 @@ class Session:
         self.feedback_count = {"up": 0, "down": 0, "scores": 0, "last_score": None}
         self.running = False
         self._thread: threading.Thread | None = None
-        self.set_world(world)
+        self.set_world(world, trusted=True)
 
     # ------------------------------------------------------------------------------------------- world, trials
-    def set_world(self, spec: str) -> None:
-        spec = check_world_spec(spec, self.root)
+    def set_world(self, spec: str, trusted: bool = False) -> None:
+        """Load a world; `trusted` (the command line's) may be a world file anywhere, a page's only under root."""
+        spec = spec.strip() if trusted else check_world_spec(spec, self.root)
         worlds = resolve_worlds(spec, barn_root=self.barn)
         if len(worlds) != 1:
             raise ProtocolError(f"world {spec!r} gives {len(worlds)} worlds; pick one (e.g. gen:seed=3, barn:12)")
