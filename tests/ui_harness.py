@@ -26,6 +26,11 @@ def browser_missing() -> str:
         import playwright.sync_api  # noqa: F401
     except ImportError:
         return "playwright is not installed (pip install playwright)"
+    try:
+        import fastapi  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError:
+        return "the ui extra is not installed (pip install -e '.[ui]')"
     if not (Path(CHROMIUM).exists() or shutil.which(CHROMIUM)):
         return f"no chromium at {CHROMIUM} (apt-get install chromium, or set APPL_CHROMIUM)"
     return ""

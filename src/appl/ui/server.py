@@ -24,6 +24,7 @@ from appl.ui.protocol import MAX_BYTES, ProtocolError, RateLimiter, parse_messag
 from appl.ui.session import Session
 
 STATIC = Path(__file__).with_name("static")
+MIN_FRAME_GAP = 0.02  # s: at most 50 frames a second per page (every tick up to 2.5x; 4x sends every other one)
 WS_MAX_BYTES = 64 * 1024  # frames above this close the connection at the WebSocket layer (1009)
 
 
@@ -83,7 +84,7 @@ def create_app(session: Session) -> FastAPI:
                 wake.clear()
                 now = time.monotonic()
                 tick = session.tick_index
-                if not forced and tick == last_tick and now - last_sent < 0.25:
+                if not forced and (now - last_sent < MIN_FRAME_GAP or (tick == last_tick and now - last_sent < 0.25)):
                     continue
                 with session.lock:
                     frame = session.frame(view)

@@ -94,7 +94,7 @@ class Session:
         self.last_outcome: dict | None = None
         self.tick_ms = deque(maxlen=100)
         self.rtf = 0.0
-        self._rtf_window: deque = deque(maxlen=60)
+        self._rtf_window: deque = deque()
         self.drive_cmd = (0.0, 0.0)
         self.drive_seq = 0
         self.drive_wall = 0.0
@@ -228,15 +228,15 @@ class Session:
                 else:
                     now = time.monotonic()
                     target = self.sim_anchor + (now - self.wall_anchor) * self.speed
-                    n = 0
-                    while self.mode != "idle" and self.sim.t + 1e-9 < target and n < 8:
-                        self.step()
-                        n += 1
+                    if self.mode != "idle" and self.sim.t + 1e-9 < target:
+                        self.step()  # one tick per hold of the lock: the pages can see every tick
                     if self.mode != "idle" and self.sim.t + 1e-9 < target - 0.5:  # too far behind: drop the debt
                         self._anchor()
-                    self._rtf_window.append((now, self.sim.t))
                     w = self._rtf_window
-                    if len(w) > 10 and w[-1][0] > w[0][0]:
+                    w.append((now, self.sim.t))
+                    while w and w[0][0] < now - 3.0:  # the last 3 s of wall time
+                        w.popleft()
+                    if len(w) > 10 and w[-1][0] > w[0][0] + 0.5:
                         self.rtf = (w[-1][1] - w[0][1]) / (w[-1][0] - w[0][0])
                     wait = max(0.0, (self.sim.t - self.sim_anchor) / self.speed + self.wall_anchor - time.monotonic())
                     wait = min(wait, dt)
