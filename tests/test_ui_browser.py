@@ -198,7 +198,13 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
         wait_mode(driver, "drive")
         driver.keyboard.down("w")
         wait_for(watcher, "window.appl.S.frame.vel[0] > 0.5", 10, "the watching tab to see the motion")
-        # the page's connection drops while the key is held: the robot stops within the drive hold (0.5 s)
+        # the watching tab sends nothing of its own: the speed holds (a tab sending zeros would stop it)
+        speeds = []
+        for _ in range(10):
+            watcher.wait_for_timeout(100)
+            speeds.append(frame(watcher)["cmd"][0])
+        assert min(speeds) > 0.9, speeds
+        # the page's connection drops while the key is held: the robot stops once the drive hold (0.5 s) expires
         driver.evaluate("() => { window.appl.S.backoff = 3000; window.appl.S.ws.close(); }")
         t_drop = time.monotonic()
         wait_for(watcher, "Math.abs(window.appl.S.frame.vel[0]) < 0.02", 5, "the robot to stop")

@@ -52,8 +52,10 @@ def check_world_spec(spec: str, root: Path) -> str:
     spec = spec.strip()
     if not spec:
         raise ProtocolError("world.spec is empty; e.g. gen:seed=3 or course:appld")
-    if spec.split(":", 1)[0] in ("barn", "gen", "course") or not spec.lower().endswith((".yaml", ".yml", ".json")):
-        return spec  # a spec, or something resolve_worlds refuses with the list of accepted forms
+    if spec.split(":", 1)[0] in ("barn", "gen", "course"):
+        return spec
+    if "/" not in spec and "\\" not in spec and not spec.lower().endswith((".yaml", ".yml", ".json")):
+        return spec  # not a path: resolve_worlds refuses it with the list of accepted forms
     path = (root / spec).resolve()
     if not path.is_relative_to(root.resolve()):
         raise ProtocolError(f"world file {spec!r} is outside {root}; the page may open world files under it only")
@@ -292,7 +294,7 @@ class Session:
             elif kind == "score":
                 self.score(float(msg["value"]))
             elif kind == "learn":
-                self.learn(msg["learner"], msg.get("budget", "quick"))
+                self.learn(msg["learner"], msg.get("budget", "full"))
             elif kind == "cancel":
                 if self.job is None or self.job.state != "running":
                     raise ProtocolError("nothing to cancel: no learning or comparison is running")
