@@ -193,3 +193,23 @@ def test_a_second_rewind_during_a_takeover_starts_the_intervention_again_further
     assert ds.segments("observation")[0].t[-1] < s.takeover_reset_t
     left = {p.name.split("_")[0].split(".")[0] for p in (s.ds.root / "journal").iterdir()}
     assert left == {s.watch.id}  # the closed and the discarded recordings left no journal
+
+
+def test_the_comparison_runs_both_policies_on_the_same_world_and_seed():
+    import queue
+
+    from appl.ui.jobs import compare_job
+
+    q = queue.Queue()
+    compare_job(q, "gen:seed=0", None, {"old": None, "new": "fast:max_vel_x=1.5"}, 3, 5.0)
+    msgs = []
+    while not q.empty():
+        msgs.append(q.get())
+    what, result = msgs[-1]
+    assert what == "done", msgs
+    assert result["seed"] == 3 and set(result["runs"]) == {"old", "new"}
+    old, new = result["runs"]["old"], result["runs"]["new"]
+    assert old["outcome"] == new["outcome"] == "timeout" and old["time"] == 5.0
+    # the same start; the faster set got further in the same 5 s
+    assert old["path"][0][:2] == new["path"][0][:2]
+    assert max(p[2] for p in new["path"]) > max(p[2] for p in old["path"]) + 0.3

@@ -77,6 +77,21 @@ LEARNERS: dict[str, Learner] = {
 }
 
 
+def make_policy(arg: str | None):
+    """A policy from --policy: a policy file (.pt), any `--policy` spec of `appl evaluate`, or None (defaults)."""
+    from appl.policies.base import FixedPolicy
+
+    if not arg:
+        return FixedPolicy(name="default")
+    if arg.endswith(".pt"):
+        from appl.policies.files import load_policy
+
+        return load_policy(arg)
+    from appl.policies.registry import build_policy, parse_policy_arg
+
+    return build_policy(parse_policy_arg(arg))
+
+
 def learn_job(out, dataset: str, learner: str, budget: str, policy_path: str, seed: int = 0) -> None:
     """Child process: read the dataset, learn, save the policy atomically; report through the queue `out`."""
     try:
@@ -95,21 +110,19 @@ def learn_job(out, dataset: str, learner: str, budget: str, policy_path: str, se
 
 
 def compare_job(out, world_spec: str, barn: str | None, policies: dict, seed: int, time_limit: float) -> None:
-    """Child process: run each policy (label -> file path or None for the defaults) once on the same world with
+    """Child process: run each policy (label -> `make_policy` argument) once on the same world with
     the same seed; report outcome, traversal time and the trajectory."""
     try:
         import numpy as np
 
         from appl.episode.runner import EpisodeConfig, run_episode
-        from appl.policies.base import FixedPolicy
-        from appl.policies.files import load_policy
         from appl.world.registry import resolve_worlds
 
         world = resolve_worlds(world_spec, barn_root=barn)[0]
         runs = {}
         for label, path in policies.items():
             out.put(("log", f"compare: running {label} on {world.name} (seed {seed})"))
-            policy = load_policy(path) if path else FixedPolicy()
+            policy = make_policy(path)
             res = run_episode(world, policy, seed=seed, config=EpisodeConfig(time_limit=time_limit))
             lg = res.log
             step = max(1, len(lg["x"]) // 400)

@@ -23,28 +23,13 @@ from appl.datasets.interaction import InteractionDataset
 from appl.episode.runner import EpisodeConfig, Simulation
 from appl.errors import ApplError
 from appl.robot.laser import scan_points
-from appl.ui.jobs import BUDGETS, LEARNERS, Job, compare_job, learn_job, next_policy_path
+from appl.ui.jobs import BUDGETS, LEARNERS, Job, compare_job, learn_job, make_policy, next_policy_path
 from appl.ui.protocol import ProtocolError
 from appl.ui.recording import LiveRecording, recover_journal
 from appl.world.registry import resolve_worlds
 
 HISTORY_SECONDS = 6.0  # how far back a takeover can rewind (the protocol allows 5 s)
 DRIVE_HOLD = 0.5  # s of wall time a drive command holds; then the person's command is zero (a dropped page)
-
-
-def make_policy(arg: str | None):
-    """A policy from --policy: a policy file (.pt), any `--policy` spec of `appl evaluate`, or None (defaults)."""
-    from appl.policies.base import FixedPolicy
-
-    if not arg:
-        return FixedPolicy(name="default")
-    if arg.endswith(".pt"):
-        from appl.policies.files import load_policy
-
-        return load_policy(arg)
-    from appl.policies.registry import build_policy, parse_policy_arg
-
-    return build_policy(parse_policy_arg(arg))
 
 
 def check_world_spec(spec: str, root: Path) -> str:
