@@ -135,7 +135,7 @@ def test_the_whole_loop_in_chromium(tmp_path, browser):
         assert (tmp_path / "ds.appldata" / "policies" / "appld-1.pt").exists()  # the cancelled run left no file
         # 4. deploy: the new policy drives in the view; old vs new run side by side on the same world
         page.click("#deploy")
-        wait_for(page, "window.appl.S.frame.policy === 'appld-1.pt' && window.appl.S.frame.mode === 'auto'", 15)
+        wait_for(page, "window.appl.S.frame.policy === 'appld-1.pt' && window.appl.S.frame.mode === 'auto'", 60)
         wait_sim(page, 3.0)
         f = frame(page)
         assert f["t"] >= 3.0 and len(page.evaluate("window.appl.S.trail")) > 20

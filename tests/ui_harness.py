@@ -100,7 +100,9 @@ def wait_for(page, js: str, timeout: float = 20.0, what: str = ""):
         if value:
             return value
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what or js}")
+            shown = page.evaluate("[document.querySelector('#message')?.textContent,"
+                                  " document.querySelector('#errors')?.textContent]")
+            raise AssertionError(f"timed out after {timeout} s waiting for {what or js}; the page says {shown}")
         page.wait_for_timeout(50)
 
 

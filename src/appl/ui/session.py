@@ -232,6 +232,8 @@ class Session:
             stop.wait(wait)
 
     def start_thread(self) -> None:
+        # torch for a later Deploy, imported now in the background (it takes seconds on a loaded machine)
+        threading.Thread(target=lambda: __import__("appl.policies.files"), name="appl-ui-warm", daemon=True).start()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.run, args=(self._stop,), name="appl-ui-sim", daemon=True)
         self._thread.start()
@@ -249,6 +251,9 @@ class Session:
     def handle(self, msg: dict) -> None:
         """Act on one checked message (protocol.parse_message); ApplError for one that does not apply now."""
         kind = msg["type"]
+        if kind == "deploy":  # reading the policy file (torch) must not stop the simulation thread
+            self.deploy(msg.get("path") or self.learned)
+            return
         with self.lock:
             if kind == "drive":
                 self.drive_cmd = (float(msg["v"]), float(msg["w"]))
@@ -286,8 +291,6 @@ class Session:
                 self.job.cancel()
                 self.job_version += 1
                 self.message = f"{self.job.label} cancelled"
-            elif kind == "deploy":
-                self.deploy(msg.get("path") or self.learned)
 
     def takeover(self, kind: str, rewind: float) -> None:
         if self.mode != "auto" or self.sim.done:
@@ -382,15 +385,20 @@ class Session:
         self.message = f"learning {spec.label}..."
 
     def deploy(self, path: str | None) -> None:
+        """Load a learned policy (without the lock), then let it drive and compare it with the old one."""
         if not path:
             raise ProtocolError("nothing to deploy: learn a policy first")
-        self._check_idle_job()
         p = Path(path)
-        if not p.is_relative_to(self.ds.root) and not p.resolve().is_relative_to(self.ds.root.resolve()):
+        if not p.resolve().is_relative_to(self.ds.root.resolve()):
             raise ProtocolError(f"deploy: {path!r} is not a policy learned in this dataset")
         from appl.policies.files import load_policy
 
         new = load_policy(p)
+        with self.lock:
+            self._deploy(new, p)
+
+    def _deploy(self, new, p: Path) -> None:
+        self._check_idle_job()
         old_arg = self.policy_arg
         self.policy, self.policy_arg, self.policy_label = new, str(p), p.name
         self.job = Job("compare", compare_job, (self.world_spec, self.barn, {
