@@ -196,6 +196,7 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
     with ui_server(tmp_path, "course:appld") as (url, proc):
         watcher = open_page(browser, url)
         driver = open_page(browser, url)
+        driver.evaluate("() => { document.querySelector('#vmax').value = '0.6'; }")  # stays in the open region
         driver.click("#drive")
         wait_mode(driver, "drive")
         driver.keyboard.down("w")
@@ -205,7 +206,7 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
         for _ in range(10):
             watcher.wait_for_timeout(100)
             speeds.append(frame(watcher)["cmd"][0])
-        assert min(speeds) > 0.9, speeds
+        assert min(speeds) > 0.55, speeds
         # the page's connection drops while the key is held: the robot stops once the drive hold (0.5 s) expires
         driver.evaluate("() => { window.appl.S.backoff = 3000; window.appl.S.ws.close(); }")
         t_drop = time.monotonic()
@@ -215,7 +216,7 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
         # it reconnects by itself and drives again (the key is still held)
         wait_for(driver, "window.appl.S.connected && window.appl.stats.reconnects >= 1", 15, "the reconnect")
         wait_for(watcher, "window.appl.S.frame.vel[0] > 0.5", 10, "motion after the reconnect")
-        wait_sim(watcher, 2.0)
+        wait_sim(watcher, 1.0)
         steps = frame(watcher)["rec"]["steps"]
         print(f"\nUI: dropped connection stopped the robot after {stopped_after:.2f} s; {steps} steps recorded")
         proc.send_signal(signal.SIGKILL)  # no shutdown: only the journal survives
