@@ -105,7 +105,7 @@ def _steps(s, n, cmd=None):
 
     for _ in range(n):
         if cmd is not None:
-            s.drive_cmd, s.drive_wall = cmd, time.monotonic()
+            s.drive = (*cmd, time.monotonic(), 0)
         s.step()
 
 
@@ -136,7 +136,7 @@ def test_a_dropped_driver_stops_the_robot(session):
     s.handle({"type": "drive", "v": 1.0, "w": 0.0})
     _steps(s, 5)
     assert s.sim.cmd == (1.0, 0.0)
-    s.drive_wall -= 1.0  # no message for a second
+    s.drive = (*s.drive[:2], s.drive[2] - 1.0, 0)  # no message for a second
     _steps(s, 1)
     assert s.sim.cmd == (0.0, 0.0)
     s.handle({"type": "stop"})

@@ -207,7 +207,10 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
             watcher.wait_for_timeout(100)
             speeds.append(frame(watcher)["cmd"][0])
         # (one sample in ten may be zero: on a loaded machine the page's 50 ms timer can miss the 0.5 s hold)
-        assert sum(v > 0.55 for v in speeds) >= 9, speeds
+        sends = driver.evaluate("window.appl.stats.driveSends")
+        gaps = np.diff(sends) if len(sends) > 1 else np.zeros(1)
+        assert sum(v > 0.55 for v in speeds) >= 9, (speeds, f"largest gaps between drive messages (ms): "
+                                                    f"{np.sort(gaps)[-5:].round().tolist()}")
         # the page's connection drops while the key is held: the robot stops once the drive hold (0.5 s) expires
         driver.evaluate("() => { window.appl.S.backoff = 3000; window.appl.S.ws.close(); }")
         t_drop = time.monotonic()

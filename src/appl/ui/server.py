@@ -109,6 +109,9 @@ def create_app(session: Session) -> FastAPI:
                     if msg["type"] == "ping":
                         await sock.send_text(json.dumps({"type": "pong", "id": msg["id"]}))
                         continue
+                    if msg["type"] == "drive":
+                        session.handle(msg)  # lock-free and instant: no thread hop for the most frequent message
+                        continue
                     await asyncio.to_thread(session.handle, msg)
                     wake.set()
                 except ApplError as exc:

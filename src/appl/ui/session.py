@@ -82,9 +82,7 @@ class Session:
         self.tick_ms = deque(maxlen=100)
         self.rtf = 0.0
         self._rtf_window: deque = deque()
-        self.drive_cmd = (0.0, 0.0)
-        self.drive_seq = 0
-        self.drive_wall = 0.0
+        self.drive = (0.0, 0.0, 0.0, 0)  # the person's (v, w), when it arrived (monotonic), its sequence number
         self.pending_feedback = 0
         self.feedback_count = {"up": 0, "down": 0, "scores": 0, "last_score": None}
         self.running = False
@@ -166,9 +164,10 @@ class Session:
 
     # ------------------------------------------------------------------------------------------- the loop
     def _person_command(self) -> tuple[float, float]:
-        if time.monotonic() - self.drive_wall > DRIVE_HOLD:
+        v, w, wall, _ = self.drive
+        if time.monotonic() - wall > DRIVE_HOLD:
             return (0.0, 0.0)
-        return self.drive_cmd
+        return (v, w)
 
     def step(self) -> None:
         """One controller tick of the current mode, recorded (call with the lock held)."""
@@ -184,7 +183,7 @@ class Session:
         vel = np.array([sim.robot.state.v, sim.robot.state.w])
         t = sim.t
         cmd = None if self.mode == "auto" else self._person_command()
-        self.applied_seq = self.drive_seq if cmd is not None else 0
+        self.applied_seq = self.drive[3] if cmd is not None else 0
         sim.tick(cmd)
         fb, self.pending_feedback = self.pending_feedback, 0
         target = self.rec if self.mode in ("drive", "takeover") else self.watch
@@ -229,7 +228,7 @@ class Session:
                     wait = min(wait, dt)
                 if self.job is not None and self.job.poll():
                     self._job_changed()
-            stop.wait(wait)
+            stop.wait(max(wait, 0.001))  # behind or not, let the message and frame threads take the lock
 
     def start_thread(self) -> None:
         # torch for a later Deploy, imported now in the background (it takes seconds on a loaded machine)
@@ -251,15 +250,14 @@ class Session:
     def handle(self, msg: dict) -> None:
         """Act on one checked message (protocol.parse_message); ApplError for one that does not apply now."""
         kind = msg["type"]
+        if kind == "drive":  # one atomic assignment, no lock: a busy simulation thread cannot delay it
+            self.drive = (float(msg["v"]), float(msg["w"]), time.monotonic(), int(msg.get("seq", 0)))
+            return
         if kind == "deploy":  # reading the policy file (torch) must not stop the simulation thread
             self.deploy(msg.get("path") or self.learned)
             return
         with self.lock:
-            if kind == "drive":
-                self.drive_cmd = (float(msg["v"]), float(msg["w"]))
-                self.drive_wall = time.monotonic()
-                self.drive_seq = int(msg.get("seq", 0))
-            elif kind == "pause":
+            if kind == "pause":
                 self.paused = bool(msg["paused"])
                 self._anchor()
             elif kind == "speed":
@@ -325,7 +323,7 @@ class Session:
             **self._meta(), "type": self.takeover_kind, "reset_state": [x, y, yaw], "t": sim.t,
             "trigger_state": self.takeover_state, "onset": t_r, "reset_t": t_r, "rewind": rewind,
             "driver": "browser"}, self.ds.root)
-        self.drive_cmd, self.drive_wall = (0.0, 0.0), 0.0
+        self.drive = (0.0, 0.0, 0.0, 0)
         self._anchor()
 
     def rewind(self, seconds: float) -> None:
