@@ -213,3 +213,29 @@ def test_the_comparison_runs_both_policies_on_the_same_world_and_seed():
     # the same start; the faster set got further in the same 5 s
     assert old["path"][0][:2] == new["path"][0][:2]
     assert max(p[2] for p in new["path"]) > max(p[2] for p in old["path"]) + 0.3
+
+
+@pytest.mark.slow
+def test_the_learn_job_reports_progress_and_saves_a_policy_the_server_can_load(tmp_path):
+    import queue
+
+    from appl.humans.record import record_drive
+    from appl.humans.teleop import SimulatedTeleoperator
+    from appl.policies.files import load_policy
+    from appl.ui.jobs import learn_job
+    from appl.world.registry import resolve_worlds
+
+    world = resolve_worlds("course:open+corridor")[0]
+    seg, _ = record_drive(world, SimulatedTeleoperator(world, seed=0).command, 0)
+    ds = InteractionDataset(tmp_path / "d", laser={"beams": 720}, create=True)
+    ds.append(seg)
+    q = queue.Queue()
+    learn_job(q, str(ds.root), "appld", "tiny", str(tmp_path / "p.pt"))
+    msgs = []
+    while not q.empty():
+        msgs.append(q.get())
+    assert msgs[-1][0] == "done", msgs[-3:]
+    progress = [p for what, p in msgs if what == "progress"]
+    n = progress[-1][1]
+    assert n >= 1 and [p[0] for p in progress] == list(range(1, n + 1))
+    assert load_policy(tmp_path / "p.pt").space.names

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+import re
 import time
 import traceback
 from collections.abc import Callable
@@ -101,7 +102,19 @@ def learn_job(out, dataset: str, learner: str, budget: str, policy_path: str, se
         ds = InteractionDataset(dataset)
         segs = {k: ds.segments(k) for k in spec.kinds}
         out.put(("log", f"{learner}: {', '.join(f'{len(v)} {k}' for k, v in segs.items())} segments"))
-        policy, summary = spec.learn(segs, BUDGETS[budget], seed, lambda m: out.put(("log", str(m))))
+        total = [len(segs.get("intervention", [])) if learner == "appli" else 0]
+
+        def log(m) -> None:  # the log line, and how many of the parameter sets are cloned (the long part)
+            m = str(m)
+            out.put(("log", m))
+            found = re.match(r"APPLD: (\d+) contexts", m)
+            if found:
+                total[0] = int(found.group(1))
+            step = re.match(r"\s*context (\d+):|APPLI: intervention (\d+) ", m)
+            if step and total[0]:
+                out.put(("progress", [int(step.group(1) or step.group(2)), total[0]]))
+
+        policy, summary = spec.learn(segs, BUDGETS[budget], seed, log)
         policy.save(policy_path)
         out.put(("done", {"path": policy_path, "learner": learner, **summary}))
     except Exception as exc:  # reported in the page as one line; the traceback goes to the server's log
@@ -149,6 +162,7 @@ class Job:
         self.state = "running"  # running | done | error | cancelled
         self.log: list[str] = []
         self.result: dict | None = None
+        self.progress: list[int] | None = None  # [parameter sets cloned, of how many] while learning
         self.error = ""
         self.proc.start()
 
@@ -164,6 +178,8 @@ class Job:
             if what == "log":
                 self.log.append(payload)
                 del self.log[:-50]
+            elif what == "progress":
+                self.progress = payload
             elif what == "done":
                 self.state, self.result = "done", payload
             elif what == "error":
@@ -192,6 +208,7 @@ class Job:
 
     def status(self) -> dict:
         return {"kind": self.kind, "label": self.label, "state": self.state, "log": self.log[-8:],
+                "progress": self.progress,
                 "elapsed": round(time.monotonic() - self.t0, 1), "result": self.result, "error": self.error}
 
 
