@@ -229,8 +229,8 @@ class ParamStream:
             self.t0 = now
         obs = meta_observation(now - self.t0, self.scan, self.laser.angles, self.pose, self.vel, self.goal,
                                self.plan, self.theta, self.lookahead)
-        self.next_decision = now + self.cfg.period if self.next_decision == -math.inf else max(
-            self.next_decision + self.cfg.period, now + 0.5 * self.cfg.period)
+        late = now - self.next_decision  # a fixed schedule (no drift), restarted after a missed slot
+        self.next_decision = (self.next_decision if late < 0.5 * self.cfg.period else now) + self.cfg.period
         try:
             theta = self.space.validate(self.policy(obs), "clip")
         except Exception as exc:  # whatever the policy does wrong, the robot gets safe parameters
