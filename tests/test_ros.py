@@ -11,6 +11,7 @@ from appl.episode.runner import EpisodeConfig, Simulation
 from appl.nav.params import APPL_SPACE, ROS_JACKAL_SPACE, Param, ParamSpace, jackal_default
 from appl.policies.base import FixedPolicy
 from appl.policies.observation import encode_observation, meta_observation
+from appl.robot.laser import LaserConfig
 from appl.ros.bridge import (
     ParamStream,
     RosError,
@@ -24,12 +25,12 @@ from appl.ros.bridge import (
     scan_ranges,
 )
 from appl.ros.reconfigure import BASE_LOCAL_PLANNER, INFLATION_PLUGIN, config_type
-from appl.robot.laser import LaserConfig
 from appl.world.courses import make_course
 
 
 # ---------------------------------------------------------------------------------------------- messages
-def scan_msg(ranges, lc=LaserConfig()):
+def scan_msg(ranges, lc=None):
+    lc = lc or LaserConfig()
     return NS(ranges=np.asarray(ranges, dtype=np.float32), angle_min=lc.angle_min, angle_max=lc.angle_max,
               angle_increment=lc.angle_increment, range_min=lc.range_min, range_max=lc.range_max)
 

@@ -6,7 +6,6 @@ absent these tests skip, unless APPL_REQUIRE_ROS=1 (CI), where that is a failure
 import json
 import os
 import shutil
-import time
 from pathlib import Path
 
 import numpy as np

@@ -22,7 +22,8 @@ from appl.cli.common import CliError
 __all__ = ["CliError", "build_parser", "main"]
 
 #: the command modules, in the order of `appl --help`; each has add(subparsers) and sets func=run
-COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment", "ros", "import_bag")
+COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment", "ros",
+            "import_bag", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

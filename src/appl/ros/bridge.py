@@ -240,7 +240,8 @@ class ParamStream:
             theta = self.space.validate(np.clip(theta, self.theta - step, self.theta + step), "clip")
         transition = None
         if self.mode != "policy":
-            transition = f"policy in control ({'inputs fresh' if self.mode == 'start' else 'recovered from: ' + self.reason})"
+            why = "inputs fresh" if self.mode == "start" else "recovered from: " + self.reason
+            transition = f"policy in control ({why})"
         self.mode, self.reason = "policy", ""
         self.theta = theta
         self.last_push = now

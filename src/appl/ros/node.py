@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from appl.nav.params import ParamSpace
+from appl.robot.laser import LaserConfig
 from appl.ros import require_rospy
 from appl.ros.bridge import (
     Decision,
@@ -37,7 +38,6 @@ from appl.ros.bridge import (
     scan_ranges,
     stamp_seconds,
 )
-from appl.robot.laser import LaserConfig
 
 
 @dataclass
@@ -72,7 +72,8 @@ class PolicyNode:
         self.rospy = rospy = require_rospy()
         from dynamic_reconfigure.client import Client
         from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry, Path as PathMsg
+        from nav_msgs.msg import Odometry
+        from nav_msgs.msg import Path as PathMsg
         from sensor_msgs.msg import LaserScan
 
         self.topics = topics
@@ -166,7 +167,8 @@ class PolicyNode:
         if failed:
             rospy.logerr(f"appl: parameter update failed on {'; '.join(failed)}")
         if self.log_fh is not None:
-            self.log.writerow([f"{time.time():.6f}", f"{d.t:.6f}", "" if d.scan_stamp is None else f"{d.scan_stamp:.6f}",
+            stamp = "" if d.scan_stamp is None else f"{d.scan_stamp:.6f}"
+            self.log.writerow([f"{time.time():.6f}", f"{d.t:.6f}", stamp,
                                d.source, d.reason, f"{self.policy_ms if d.source == 'policy' else float('nan'):.3f}",
                                f"{lat:.3f}", *(f"{v:g}" for v in d.theta)])
             self.log_fh.flush()

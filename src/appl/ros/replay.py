@@ -119,8 +119,9 @@ def replay_bag(bag: str | Path, policy_path: str, space, config: StreamConfig, o
     csv_path = write_text_atomic(out / "params.csv", "\n".join(lines) + "\n")
     png = _figure(out / "params.png", rows, names, str(bag))
     duration = max(r[0] for r in rows)
-    write_json_atomic(out / "replay.json", {"bag": str(bag), "policy": str(policy_path), "topics": [c.topic for c in used],
-                                            "goal": goal, "decisions": len(rows), **run_record(config, {})})
+    write_json_atomic(out / "replay.json", {"bag": str(bag), "policy": str(policy_path),
+                                            "topics": [c.topic for c in used], "goal": goal, "decisions": len(rows),
+                                            **run_record(config, {})})
     return {"n": len(rows), "n_fallback": sum(r[1] == "fallback" for r in rows), "duration": duration,
             "csv": csv_path, "png": png, "rows": rows}
 
