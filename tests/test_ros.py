@@ -228,3 +228,17 @@ def test_fixed_policy_runs_in_the_stream():
     d = st.step(0.0)
     assert d.source == "policy" and set(ros_changes(ROS_JACKAL_SPACE, d.theta)["TrajectoryPlannerROS"]) >= {
         "max_vel_x", "min_vel_theta", "goal_distance_bias"}
+
+
+def test_without_rospy_the_ros_commands_say_so_in_one_line(capsys):
+    try:
+        import rospy  # noqa: F401
+
+        pytest.skip("rospy is importable here; the message is for interpreters without it")
+    except ImportError:
+        pass
+    from appl.cli import main
+
+    assert main(["ros", "sim", "gen:seed=3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "rospy is not importable" in err[0] and "--system-site-packages" in err[0]

@@ -15,6 +15,7 @@ one is said once on /rosout. Odometry is ground truth in the world frame ("odom"
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -81,6 +82,9 @@ class RosSim:
         self.topics = t = topics or SimTopics()
         self.speed, self.kill_scan_at, self.loop = float(speed), kill_scan_at, loop
         self.wait_for_params = wait_for_params
+        # the servers' threads wait for the GIL while a tick runs compiled code: switch threads more often than
+        # CPython's default 5 ms so that an update is received promptly (move_base's C++ threads do not wait)
+        sys.setswitchinterval(0.0005)
         self.lock = threading.Lock()
         self.pending_lock = threading.Lock()
         self.pending: dict[str, dict] = {}
@@ -188,8 +192,8 @@ class RosSim:
     # ---------------------------------------------------------------------------------- publishing
     def _publish(self) -> None:
         rospy, sim, lc = self.rospy, self.sim, self.cfg.laser
-        now = rospy.Time.now()
         s = sim.robot.state
+        now = rospy.Time.now()
         odom = self.msgs["Odometry"]()
         odom.header.stamp, odom.header.frame_id, odom.child_frame_id = now, "odom", "base_link"
         odom.pose.pose.position.x, odom.pose.pose.position.y = s.x, s.y
@@ -207,6 +211,9 @@ class RosSim:
                 ps.pose.position.x, ps.pose.position.y, ps.pose.orientation.w = float(x), float(y), 1.0
                 pm.poses.append(ps)
             self.pub_plan.publish(pm)
+        # the scan last, stamped as it goes out (a laser driver publishes right after acquisition), so that a
+        # decision triggered by it finds this tick's odometry and plan already sent
+        now = rospy.Time.now()
         if self.pub_scan is not None:
             if self.kill_scan_at is not None and sim.t >= self.kill_scan_at:
                 self.pub_scan.unregister()
