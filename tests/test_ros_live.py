@@ -122,7 +122,8 @@ def test_killed_scan_falls_back_to_the_jackal_defaults_within_the_stale_timeout(
     assert rows, node_log
     delay = first["wall"] - killed
     print(f"\nscan killed -> Jackal defaults at TrajectoryPlannerROS after {delay:.3f} s (stale timeout {stale} s)")
-    assert delay <= stale + 0.25, delay
+    # staleness is age > timeout, seen by a 0.1 s watchdog, plus delivery: stale + 0.1 s + a few ms (slack for load)
+    assert stale - 0.1 < delay <= stale + 0.3, delay  # (the last scan went out one tick before the kill)
     # the first update after the kill is the fallback: it brings every changed value back to the defaults
     assert all(abs(first["changed"][k] - defaults[k]) < 1e-9 for k in first["changed"] if k in defaults)
     assert all(rows[0][k] == pytest.approx(v) for k, v in

@@ -90,6 +90,8 @@ class PolicyNode:
                 raise RosError(f"no dynamic_reconfigure server at {full} within {server_timeout:g} s; start move_base "
                                f"(or 'appl ros sim WORLD') first, or give its namespace with --move-base") from None
         check_fits_servers(self.space, {ns: c.get_parameter_descriptions() for ns, c in self.clients.items()})
+        for ns in self.clients:
+            self._keep_open(ns)
         self.pool = ThreadPoolExecutor(max_workers=len(self.clients), thread_name_prefix="appl-reconfigure")
         self.policy_ms = float("nan")
         self.latencies_ms: deque[float] = deque(maxlen=100_000)
@@ -112,6 +114,14 @@ class PolicyNode:
         rospy.loginfo(f"appl: policy {getattr(policy, 'name', type(policy).__name__)} over {self.space.name} "
                       f"{list(self.space.names)}, period {config.period:g} s, stale timeout "
                       f"{config.stale_timeout:g} s; servers {', '.join(self.clients)}")
+
+    def _keep_open(self, ns: str) -> None:
+        """dynamic_reconfigure's Client asks the master and opens a connection for every update; give it a
+        persistent set_parameters proxy instead (a few ms less per update; reopened after a failure)."""
+        from dynamic_reconfigure.srv import Reconfigure
+
+        client = self.clients[ns]
+        client._set_service = self.rospy.ServiceProxy(f"{client.name}/set_parameters", Reconfigure, persistent=True)
 
     def now(self) -> float:
         return self.rospy.get_rostime().to_sec()
@@ -158,8 +168,9 @@ class PolicyNode:
         for ns, job in jobs.items():
             try:
                 job.result()
-            except Exception as exc:  # a server gone or refusing: keep running, say it
+            except Exception as exc:  # a server gone or refusing: keep running, say it, reconnect
                 failed.append(f"{ns}: {exc}")
+                self._keep_open(ns)
         done = self.now()
         lat = 1e3 * (done - d.scan_stamp) if (d.scan_stamp is not None and d.source == "policy") else float("nan")
         if d.source == "policy":
