@@ -242,3 +242,22 @@ def test_without_rospy_the_ros_commands_say_so_in_one_line(capsys):
     assert main(["ros", "sim", "gen:seed=3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "rospy is not importable" in err[0] and "--system-site-packages" in err[0]
+
+
+def test_library_policy_file_runs_in_the_stream(tmp_path):
+    from appl.policies.context import appld_mlp
+    from appl.policies.library import ParameterLibraryPolicy
+    from appl.ros.node import load_node_policy
+
+    fast = APPL_SPACE.default.copy()
+    fast[0] = 1.5
+    path = tmp_path / "lib.pt"
+    ParameterLibraryPolicy("appld", {1: fast, 2: APPL_SPACE.default}, appld_mlp(718, 2), APPL_SPACE).save(path)
+    pol = load_node_policy(str(path), APPL_SPACE)
+    st = ParamStream(pol, StreamConfig(period=1.0))
+    st.on_goal(np.array([5.0, 0.0]))
+    fed(st, 0.0)
+    d = st.step(0.0)
+    assert d.source == "policy" and d.theta[0] in (0.5, 1.5) and pol.contexts in ([1], [2])
+    with pytest.raises(Exception, match="was made for parameter space"):
+        load_node_policy(str(path), ROS_JACKAL_SPACE)

@@ -93,7 +93,7 @@ def export_onnx(policy_path: str | Path, out: str | Path | None = None, world: s
     except ImportError:
         raise RosError("ONNX export needs onnx and onnxruntime: pip install 'appl[ros]'") from None
     from appl.policies.files import load_policy, read_blob
-    from appl.policies.observation import encode_observation  # noqa: F401  (the encoding the graph holds)
+    from appl.policies.observation import encode_observation
     from appl.policies.registry import file_digest
 
     kind = read_blob(policy_path).get("kind")
