@@ -9,6 +9,9 @@
   appl train applr              TD3 in the meta-environment
   appl record WORLD             drive a world (keyboard or a simulated person) and record it
   appl experiment NAME          the papers' experiments
+  appl ros run|sim|replay       a policy on a ROS robot, the simulator behind ROS, a bag replayed offline
+  appl import-bag BAG           a robot's bag as an interaction-dataset segment
+  appl export FILE --onnx       a neural policy as ONNX for robots without appl
 """
 
 from __future__ import annotations
