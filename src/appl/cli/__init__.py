@@ -10,6 +10,9 @@
   appl record WORLD             drive a world (keyboard or a simulated person) and record it
   appl experiment NAME          the papers' experiments
   appl ui [WORLD]               the browser interface: watch, drive, take over, feedback, learn, deploy
+  appl ros run|sim|replay       a policy on a ROS robot, the simulator behind ROS, a bag replayed offline
+  appl import-bag BAG           a robot's bag as an interaction-dataset segment
+  appl export FILE --onnx       a neural policy as ONNX for robots without appl
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from appl.cli.common import CliError
 __all__ = ["CliError", "build_parser", "main"]
 
 #: the command modules, in the order of `appl --help`; each has add(subparsers) and sets func=run
-COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment", "ui")
+COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment", "ui", "ros",
+            "import_bag", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:
