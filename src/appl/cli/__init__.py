@@ -8,6 +8,9 @@
   appl evaluate|report|compare  evaluation harness: policies x worlds x trials, statistics, reports
   appl train applr              TD3 in the meta-environment
   appl record WORLD             drive a world (keyboard or a simulated person) and record it
+  appl learn METHOD --data DIR  learn a policy (appld, appli, apple) from recorded interaction data
+  appl policies list|show DIR   the set of policies Pi as a tree of lineage
+  appl cycle                    the cycle of learning (Alg. 4): deployments, human interaction, APPLR2
   appl experiment NAME          the papers' experiments
 """
 
@@ -22,7 +25,8 @@ from appl.cli.common import CliError
 __all__ = ["CliError", "build_parser", "main"]
 
 #: the command modules, in the order of `appl --help`; each has add(subparsers) and sets func=run
-COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "experiment")
+COMMANDS = ("demo", "worlds", "run", "params", "bench", "evaluate", "train", "record", "learn", "policies", "cycle",
+            "experiment")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,9 +11,12 @@ the robot cannot go around a region. Sizes (centreline length x widest free widt
     curve     ~3.6 m, 1.2 m wide: 0.6 m legs around a 90-degree arc of centreline radius 1.5 m
     uturn     ~5.0 m, 1.2 m wide: 0.6 m legs, two 90-degree arcs of radius 0.8 m and a 1.2 m straight between
     field     6.0 x 4.0 m   like open, with seeded circles (r 0.1-0.2 m) at least 0.7 m from each other and the walls
+    squeeze   5.5 x 0.9 m   a 0.9 m corridor with an extra-narrow part: 1.5 m at 0.65 m wide in its middle (the
+                            seed's Env. 3; 6 cm of free space on either side of the padded footprint)
 
 The 0.7 m clearance between any two obstacles of a field (and the 0.75 m gap, 0.9 m corridor) keeps every
-passage wider than the 0.53 m a planner needs for the Jackal's 0.265 m padded inscribed radius.
+passage wider than the 0.53 m a planner needs for the Jackal's 0.265 m padded inscribed radius; the squeeze's
+0.65 m part is the one deliberately tight place.
 Turns are "curve"/"uturn" (direction chosen so the course does not overlap itself) or "curve:left",
 "curve:right", "uturn:left", "uturn:right". Overlapping layouts raise WorldError.
 """
@@ -32,7 +35,7 @@ PORT = 1.2  # width of every region's entry and exit opening
 INSET = 0.6  # start and goal distance inside the first entry / last exit
 FIELD_GAP = 0.7
 ARC_STEPS = 12  # polygon segments per 90 degrees of arc
-KINDS = ("open", "corridor", "gap", "curve", "uturn", "field")
+KINDS = ("open", "corridor", "gap", "curve", "uturn", "field", "squeeze")
 TURN_KINDS = ("curve", "uturn")
 
 COURSES: dict[str, list[str]] = {
@@ -40,6 +43,12 @@ COURSES: dict[str, list[str]] = {
     "appli-train": ["open", "corridor", "curve", "field", "gap", "open"],
     "appli-unseen": ["field", "gap", "curve", "open", "corridor", "open"],
     "all": ["open", "corridor", "gap", "curve", "field", "uturn", "corridor"],
+    # the seed's cycle-of-learning deployments (Sec. 8): Env. 1 open space, Env. 2 narrow gap, Env. 3 narrow
+    # corridor with an extra-narrow part, Env. 4 obstacle field
+    "env1": ["open", "open"],
+    "env2": ["open", "gap", "open"],
+    "env3": ["corridor", "squeeze", "corridor"],
+    "env4": ["field", "field", "field"],
 }
 
 Point = tuple[float, float]
@@ -131,6 +140,11 @@ def _build(kind: str, turn: str | None, rng: np.random.Generator) -> _Region:
             mid = float(np.round(rng.uniform(-0.4, 0.4), 3))
             region.walls = [(x, -half, x, mid - 0.375), (x, mid + 0.375, x, half)]
         return region
+    if kind == "squeeze":
+        h0, half, narrow = PORT / 2, 0.45, 0.325
+        right = [(0.0, -h0), (0.5, -half), (2.0, -half), (2.0, -narrow), (3.5, -narrow), (3.5, -half),
+                 (5.0, -half), (5.5, -h0)]
+        return _Region(kind, right, [(x, -y) for x, y in right], (5.5, 0.0, 0.0), [(0.0, 0.0), (5.5, 0.0)])
     leg, w = 0.6, PORT / 2
     if kind == "curve":
         rc = 1.5
