@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from appl.config import ConfigError, differences
+from appl.config import differences
 from appl.datasets.interaction import InteractionDataset, Segment
 from appl.episode.runner import EpisodeConfig
 from appl.errors import ApplError
@@ -126,7 +126,8 @@ def quick_config(seed: int = 0) -> CycleConfig:
     few dozen TD3 steps: exercises every stage (CI); it does not reproduce any number."""
     cma = CMAConfig(popsize=4, maxiter=2, workers=1, seed=seed)
     return CycleConfig(
-        envs=("course:open+open", "course:corridor+gap", "course:corridor+squeeze", "course:corridor+field"), judge_trials=1, eval_trials=1,
+        envs=("course:open+open", "course:corridor+gap", "course:corridor+squeeze", "course:corridor+field"),
+        judge_trials=1, eval_trials=1,
         time_limit=100.0, rules=InterventionRules(max_interventions=2),
         appld=APPLDConfig(bc_space=CYCLE_THETA, cma=cma, classifier_epochs=10),
         appli=APPLIConfig(bc_space=CYCLE_THETA, cma=cma, classifier_epochs=10, lr=1e-3, confident_share=0.0,
@@ -424,3 +425,251 @@ def run_cycle(out: str | Path, cfg: CycleConfig | None = None, barn_root=None, w
               "seconds_this_run": time.perf_counter() - t_start}
     write_json_atomic(out / "cycle.json", record)
     return record
+
+
+# ---------------------------------------------------------------------------------------------- the experiment
+#: the seed's Table "Cycle-of-Learning Performance in Env. 1-4" (mean, std in s) and its p-value table
+SEED_TABLE = {
+    1: {"DWA": (9.8, 0.5), "APPLR1": (4.4, 0.3)},
+    2: {"DWA": (30.2, 1.4), "APPLR1": (18.6, 3.6), "APPLD": (12.5, 0.4)},
+    3: {"DWA": (56.9, 2.5), "APPLR1": (57.5, 5.8), "APPLD": (38.1, 2.3), "APPLI": (37.0, 2.0)},
+    4: {"DWA": (109.2, 6.5), "APPLR1": (103.4, 12.8), "APPLD": (90.6, 6.0), "APPLI": (88.8, 2.9),
+        "APPLE": (76.4, 3.5), "APPLR2": (81.6, 5.6)},
+}
+SEED_P = {1: ("APPLR1", "DWA", 4.5e-8), 2: ("APPLD", "APPLR1", 5.5e-3), 3: ("APPLI", "APPLD", 0.45),
+          4: ("APPLE", "APPLI", 2.9e-4)}
+SEED_BARN = {"APPLR1": 24.7, "APPLR2": 24.0}
+COLUMNS = ("DWA", "APPLR1", "APPLD", "APPLI", "APPLE", "APPLR2")
+
+
+@dataclass
+class CycleExperimentConfig:
+    """`appl experiment cycle` (seed Sec. 8: Tables "Cycle-of-Learning Performance" and "P-Values", APPLR2 vs
+    APPLR1 on BARN).
+
+    cycle: the cycle of learning (CycleConfig).
+    table_trials: trials per method and environment (seed: 5), physical-course protocol.
+    barn_worlds: the worlds of APPLR2 vs APPLR1 (seed: all 300 BARN worlds), applr-paper protocol.
+    barn_trials: trials per BARN world (the applr-paper protocol's 40 are out of reach on 2 cores).
+    """
+
+    cycle: CycleConfig = field(default_factory=CycleConfig)
+    table_trials: int = 5
+    barn_worlds: str = "barn:all"
+    barn_trials: int = 4
+
+
+def quick_experiment_config(seed: int = 0) -> CycleExperimentConfig:
+    return CycleExperimentConfig(cycle=quick_config(seed), table_trials=2, barn_worlds="barn:0,8", barn_trials=2)
+
+
+def _method_files(cycle_dir: Path, record: dict) -> dict[str, Path]:
+    """Table column -> policy file; a learner used in two environments gives its latest policy."""
+    files = {"APPLR1": cycle_dir / "Pi" / "applr1.pt"}
+    for s in record["detail"]:
+        if s.get("learned"):
+            files[s["learned"].split("-")[0].upper()] = cycle_dir / "Pi" / s["learned"]
+        if s.get("applr2"):
+            files["APPLR2"] = cycle_dir / "Pi" / s["applr2"]
+    return files
+
+
+def cycle_table(out: Path, cfg: CycleExperimentConfig, record: dict, workers=None) -> dict:
+    """Each environment with DWA, APPLR1 and the methods learned up to it (APPLR2 in the last), as the seed."""
+    from appl.eval.protocols import get_protocol
+    from appl.eval.report import load_run
+    from appl.eval.runner import evaluate_or_set_aside
+    from appl.eval.stats import policy_times, welch
+    from appl.policies.registry import fixed_spec
+
+    cycle_dir = Path(record["out"])
+    proto = dataclasses.replace(get_protocol("physical-course"), seed=cfg.cycle.seed,
+                                time_limit=cfg.cycle.time_limit)
+    table = {}
+    learned_by_env = {}
+    for s in record["detail"]:
+        if s["stage"].endswith(tuple(f"-env{k + 1}" for k in range(len(cfg.cycle.envs)))) and s.get("learned"):
+            learned_by_env[int(s["stage"].split("-env")[1])] = s["learned"].split("-")[0].upper()
+    files = _method_files(cycle_dir, record)
+    for k, spec in enumerate(cfg.cycle.envs, start=1):
+        methods = ["DWA", "APPLR1"] + [m for e, m in sorted(learned_by_env.items()) if e <= k]
+        if k == len(cfg.cycle.envs) and "APPLR2" in files:
+            methods.append("APPLR2")
+        methods = list(dict.fromkeys(methods))
+        specs = [fixed_spec("DWA") if m == "DWA" else policy_file_spec(m, files[m]) for m in methods]
+        t0 = time.perf_counter()
+        run = evaluate_or_set_aside(out / "table" / f"env{k}", specs, proto, worlds_spec=spec,
+                                    trials=cfg.table_trials, workers=workers)
+        _, rows, _ = load_run(run)
+        times = policy_times(rows)
+        cells = {m: {"mean": float(np.mean(times[m])), "std": float(np.std(times[m], ddof=1)) if len(times[m]) > 1
+                     else 0.0, "success": sum(r["outcome"] == "success" for r in rows if r["policy"] == m),
+                     "trials": len(times[m])} for m in methods}
+        best = sorted(methods, key=lambda m: cells[m]["mean"])[:2]
+        _, p = welch(times[best[0]], times[best[1]]) if len(best) == 2 else (None, None)
+        taught = learned_by_env.get(k)
+        table[k] = {"env": spec, "cells": cells, "best": best, "p": None if p is None or np.isnan(p) else p,
+                    "taught_here": taught, "taught_is_best": taught is not None and best[0] == taught,
+                    "seconds": time.perf_counter() - t0, "run": str(run)}
+    return table
+
+
+def barn_comparison(out: Path, cfg: CycleExperimentConfig, record: dict, barn_root=None, workers=None) -> dict:
+    """APPLR2 vs APPLR1 on BARN (applr-paper): mean times overall, in the worlds where a human-taught policy beat
+    APPLR1 in the comparison, elsewhere, and per-world Welch tests."""
+    from appl.eval.protocols import get_protocol, trial_time
+    from appl.eval.report import load_run
+    from appl.eval.runner import evaluate_or_set_aside
+    from appl.eval.stats import welch
+
+    files = _method_files(Path(record["out"]), record)
+    if "APPLR2" not in files:
+        return {"skipped": "no APPLR2 (pi_R was not updated)"}
+    proto = dataclasses.replace(get_protocol("applr-paper"), seed=cfg.cycle.seed)
+    t0 = time.perf_counter()
+    specs = [policy_file_spec("APPLR1", files["APPLR1"]), policy_file_spec("APPLR2", files["APPLR2"])]
+    run = evaluate_or_set_aside(out / "barn", specs, proto, worlds_spec=cfg.barn_worlds, trials=cfg.barn_trials,
+                                workers=workers, barn_root=barn_root)
+    _, rows, _ = load_run(run)
+    per: dict[str, dict[str, list[float]]] = {}
+    for r in rows:
+        per.setdefault(r["world"], {}).setdefault(r["policy"], []).append(trial_time(r, proto))
+    stage = next((s for s in record["detail"] if s["stage"].endswith("applr2")), {})
+    cmp_path = Path(record["out"]) / "stages" / stage.get("stage", "") / "compare.json"
+    beaten = set()
+    if cmp_path.is_file():
+        for ws in json.loads(cmp_path.read_text())["beats"].values():
+            beaten |= set(ws)
+
+    def group(names) -> dict:
+        names = [w for w in names if len(per[w]) == 2]
+        a = [v for w in names for v in per[w]["APPLR1"]]
+        b = [v for w in names for v in per[w]["APPLR2"]]
+        worse = better = 0
+        for w in names:
+            t, p = welch(per[w]["APPLR2"], per[w]["APPLR1"])
+            if not np.isnan(p) and p < 0.05:
+                worse += t > 0
+                better += t < 0
+        return {"worlds": len(names), "APPLR1": float(np.mean(a)) if a else None,
+                "APPLR2": float(np.mean(b)) if b else None, "APPLR2_significantly_worse": int(worse),
+                "APPLR2_significantly_better": int(better)}
+
+    worlds = sorted(per)
+    return {"worlds_spec": cfg.barn_worlds, "trials": cfg.barn_trials, "all": group(worlds),
+            "where_taught_beat_applr1": group([w for w in worlds if w in beaten]),
+            "elsewhere": group([w for w in worlds if w not in beaten]), "seconds": time.perf_counter() - t0,
+            "run": str(run)}
+
+
+def _fmt(x, nd=1) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def write_cycle_report(out: Path, cfg: CycleExperimentConfig, record: dict, table: dict, barn: dict,
+                       times: dict) -> Path:
+    from appl.policies.history import render_tree
+
+    lines = ["# Cycle of learning (seed Sec. 8, Alg. 4)", "",
+             f"Config: `{out / 'cycle_experiment.json'}` (and `{record['out']}/config.json`).", "",
+             "## Deployments (Alg. 4 lines 6-16)", "",
+             "Satisfaction rule: every watched trial reaches the goal and no intervention trigger fires (near-"
+             "collision, stuck, recovery, slower than "
+             f"{cfg.cycle.rules.slow_ratio} of the person's speed for {cfg.cycle.rules.slow_seconds} s, jerky).", "",
+             "| env | deployed | watched trials | user | modality | learned | learned vs deployed (eval) |",
+             "|---|---|---|---|---|---|---|"]
+    for s in record["detail"]:
+        if "judged" not in s:
+            continue
+        judged = "; ".join(f"{t['outcome']} {t['time']:.1f} s " + ("".join(x["type"] for x in t["triggers"]) or "-")
+                           for t in s["judged"])
+        ev = s.get("evaluation")
+        evs = (f"{ev['mean_time']:.1f} s vs {ev['baseline_mean_time']:.1f} s ({ev['trials']} trials)" if ev else
+               ("learner " + s["missing_learner"] + " not available" if s.get("missing_learner") else "-"))
+        lines.append(f"| {s['env']} | {s['deployed_before']} | {judged} | "
+                     f"{'satisfied' if s['satisfied'] else 'unsatisfied'} | {s['modality']} | "
+                     f"{s.get('learned') or '-'} | {evs} |")
+    lines += ["", f"## Table: traversal time (s), {cfg.table_trials} trials, physical-course protocol "
+              "(ours / seed)", "", "| env | " + " | ".join(COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
+    for k, row in table.items():
+        cells = []
+        for m in COLUMNS:
+            c = row["cells"].get(m)
+            seed = SEED_TABLE.get(k, {}).get(m)
+            ours = "" if c is None else (f"**{c['mean']:.1f}±{c['std']:.1f}**" if m == row["best"][0] else
+                                         f"{c['mean']:.1f}±{c['std']:.1f}") + f" ({c['success']}/{c['trials']})"
+            cells.append(f"{ours or '-'} / {seed[0]}±{seed[1]}" if seed else (ours or "-"))
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    lines += ["", "## Welch t-test of the best two per environment (ours / seed)", "",
+              "| env | best two (ours) | p (ours) | taught here is best | seed's pair | seed's p |",
+              "|---|---|---|---|---|---|"]
+    for k, row in table.items():
+        sp = SEED_P.get(k)
+        p = "-" if row["p"] is None else f"{row['p']:.2g}"
+        lines.append(f"| {k} | {' vs '.join(row['best'])} | {p}"
+                     f" | {row['taught_here'] or '-'}: {'yes' if row['taught_is_best'] else 'no'} | "
+                     f"{sp[0] + ' vs ' + sp[1] if sp else '-'} | {sp[2] if sp else '-'} |")
+    lines += ["", "## APPLR2 vs APPLR1 on BARN (applr-paper protocol)", ""]
+    if "skipped" in barn:
+        lines.append(f"Not run: {barn['skipped']}.")
+    else:
+        lines += [f"Worlds {barn['worlds_spec']}, {barn['trials']} trials per world and policy; seed: APPLR1 "
+                  f"{SEED_BARN['APPLR1']} s, APPLR2 {SEED_BARN['APPLR2']} s (all 300 worlds).", "",
+                  "| worlds | n | APPLR1 (s) | APPLR2 (s) | APPLR2 significantly worse | significantly better |",
+                  "|---|---|---|---|---|---|"]
+        for key, label in (("all", "all"), ("where_taught_beat_applr1", "where a human-taught policy beat APPLR1"),
+                           ("elsewhere", "elsewhere")):
+            g = barn[key]
+            lines.append(f"| {label} | {g['worlds']} | {_fmt(g['APPLR1'], 2)} | {_fmt(g['APPLR2'], 2)} | "
+                         f"{g['APPLR2_significantly_worse']} | {g['APPLR2_significantly_better']} |")
+    lines += ["", "## Policy history (the set Pi, `appl policies list " + f"{record['out']}/Pi`)", "", "```",
+              render_tree(Path(record["out"]) / "Pi"), "```", "", "## Time per stage", "",
+              "| stage | seconds |", "|---|---|"]
+    for s in record["stages"]:
+        lines.append(f"| cycle {s['stage']} | {s['seconds']:.0f} |")
+    for name, sec in times.items():
+        lines.append(f"| {name} | {sec:.0f} |")
+    path = out / "cycle_report.md"
+    from appl.meta import write_text_atomic
+
+    write_text_atomic(path, "\n".join(lines) + "\n")
+    return path
+
+
+def run_cycle_experiment(out: str | Path, cfg: CycleExperimentConfig | None = None, barn_root=None,
+                         workers: int | None = None, log: Callable[[str], None] = print) -> Path:
+    """`appl experiment cycle`: the cycle (out/cycle, resumed), the seed's cycle table with the t-tests
+    (out/table/envK), APPLR2 vs APPLR1 on BARN (out/barn), and the report out/cycle_report.md."""
+    from appl.eval.stats import clean
+
+    cfg = cfg or CycleExperimentConfig()
+    out = Path(out)
+    if cfg.table_trials < 2:
+        raise CycleError(f"table_trials must be >= 2 for the t-tests (got {cfg.table_trials})")
+    t0 = time.perf_counter()
+    barn_spec = resolve_train_worlds(cfg.barn_worlds, barn_root)
+    if barn_spec != cfg.barn_worlds:
+        log(f"the BARN dataset was not found: APPLR2 vs APPLR1 runs on {barn_spec}")
+        cfg = dataclasses.replace(cfg, barn_worlds=barn_spec)
+    from appl.world.registry import resolve_worlds
+
+    resolve_worlds(cfg.barn_worlds.split("@")[0] + "@applr", barn_root=barn_root)
+    record = run_cycle(out / "cycle", cfg.cycle, barn_root=barn_root, workers=workers, log=log)
+    t_cycle = time.perf_counter() - t0
+    table = cycle_table(out, cfg, record, workers)
+    t_table = time.perf_counter() - t0 - t_cycle
+    barn = barn_comparison(out, cfg, record, barn_root, workers)
+    times = {"this run: cycle (resumed stages count 0)": t_cycle, "table": t_table,
+             "barn": time.perf_counter() - t0 - t_cycle - t_table, "total this run": time.perf_counter() - t0}
+    write_json_atomic(out / "cycle_experiment.json", clean({"config": to_jsonable(cfg), "cycle": record,
+                                                             "table": table, "barn": barn, "seconds": times,
+                                                             **run_record(None, {"seed": cfg.cycle.seed})}))
+    report = write_cycle_report(out, cfg, record, table, barn, times)
+    for k, row in table.items():
+        log(f"env {k}: " + ", ".join(f"{m} {c['mean']:.1f}±{c['std']:.1f}" for m, c in row["cells"].items())
+            + f"; best two {' vs '.join(row['best'])}, p {row['p']}")
+    if "all" in barn:
+        log(f"BARN {barn['worlds_spec']}: APPLR1 {_fmt(barn['all']['APPLR1'], 2)} s, APPLR2 "
+            f"{_fmt(barn['all']['APPLR2'], 2)} s")
+    log(f"report: {report}")
+    return report
