@@ -1,7 +1,7 @@
 """Interaction data: demonstrations, interventions and evaluative feedback, on disk with a schema and a version.
 
 A dataset is a folder `NAME.appldata/`:
-  dataset.json   {"format": "appl-interaction", "version": 1, "laser": {...}, "segments": [...]}: the index
+  dataset.json   {"format": "appl-interaction", "version": 2, "laser": {...}, "segments": [...]}: the index
   seg_00000.npz  one segment per file, written atomically; its sha256 and length are in the index
 
 A segment is a contiguous stretch of driving at the controller rate with everything needed to query the
@@ -9,7 +9,17 @@ navigation stack again offline (seed Eq. 2: G_theta(x_i) on the recorded x_i):
   t (n,) s; scan (n, beams) float32 ranges (inf = no return); pose (n, 3) odometry x, y, yaw;
   vel (n, 2) odometry v, w; action (n, 2) the driver's cmd_vel a_i; goal (n, 2);
   plan_xy (m, 2) + plan_offsets (n + 1,): the global plan in force at each step (navfn on the laser-built map);
-  feedback (n,) int8 in {-1, 0, +1} (evaluative feedback; 0 = none).
+  feedback (n,) int8 in {-1, 0, +1}: a coarse per-step view of evaluative feedback (+1 good, -1 bad at the step
+  a signal arrived; 0 = none).
+Version 2 adds, for evaluative feedback (APPLE, seed Sec. 6):
+  theta (n, P) the parameter set in force at each step ((n, 0) when not recorded); arm (n,) int16 its index in
+  the parameter library (-1 = not from a library); feedback_t (m,) the time each signal arrived and
+  feedback_value (m,) its value e: 1 good / 0 bad for discrete feedback, a score in [0, 1] for continuous.
+  A "feedback" segment holds one row per decision step (the policy was asked for parameters at each row: the
+  meta-observation inputs, theta and arm), and meta "feedback_type" ("discrete" | "continuous"),
+  "space" (the names of Theta) and "library" (its parameter sets, when arm is used). How a signal is credited
+  to the decisions before it is appl.datasets.feedback.credit. Version-1 datasets load with empty theta,
+  arm = -1 and no signals.
 Segment kinds: "demonstration" (APPLD), "intervention" (APPLI; meta: type "A" or "B", the reset state),
 "feedback" (APPLE), and "observation" (the robot driving itself under its policy while the person watched and
 saw no reason to intervene; action = the planner's own cmd_vel). Appending writes a new segment file, then
@@ -32,9 +42,11 @@ from appl.errors import ApplError
 from appl.meta import write_bytes_atomic
 
 FORMAT = "appl-interaction"
-VERSION = 1
+VERSION = 2
 KINDS = ("demonstration", "intervention", "feedback", "observation")
 ARRAYS = ("t", "scan", "pose", "vel", "action", "goal", "plan_xy", "plan_offsets", "feedback")
+ARRAYS_V2 = ("theta", "arm", "feedback_t", "feedback_value")  # absent in version-1 files
+FEEDBACK_TYPES = ("discrete", "continuous")
 
 
 class DatasetError(ApplError):
@@ -54,6 +66,21 @@ class Segment:
     plan_offsets: np.ndarray
     feedback: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
+    theta: np.ndarray | None = None
+    arm: np.ndarray | None = None
+    feedback_t: np.ndarray | None = None
+    feedback_value: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        if self.theta is None:
+            self.theta = np.zeros((n, 0))
+        if self.arm is None:
+            self.arm = np.full(n, -1, dtype=np.int16)
+        if self.feedback_t is None:
+            self.feedback_t = np.zeros(0)
+        if self.feedback_value is None:
+            self.feedback_value = np.zeros(0, dtype=np.float32)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -89,15 +116,57 @@ class Segment:
             raise DatasetError(f"{where}: feedback must be -1, 0 or +1")
         if self.kind == "intervention" and self.meta.get("type") not in ("A", "B"):
             raise DatasetError(f"{where}: an intervention needs meta type 'A' or 'B'")
+        self._validate_feedback(where)
+
+    def _validate_feedback(self, where: str) -> None:
+        n = len(self.t)
+        if self.theta.ndim != 2 or self.theta.shape[0] != n:
+            raise DatasetError(f"{where}: theta has shape {self.theta.shape}, expected ({n}, P)")
+        if self.arm.shape != (n,) or not np.issubdtype(self.arm.dtype, np.integer):
+            raise DatasetError(f"{where}: arm must be {n} integers (library index, -1 = none)")
+        ft, fv = self.feedback_t, self.feedback_value
+        if ft.ndim != 1 or fv.shape != ft.shape:
+            raise DatasetError(f"{where}: feedback_t {ft.shape} and feedback_value {fv.shape} must be equal 1-D")
+        if not (np.all(np.isfinite(ft)) and np.all(np.isfinite(fv)) and np.all(np.isfinite(self.theta))):
+            raise DatasetError(f"{where}: theta or feedback holds NaN or inf")
+        if np.any(np.diff(ft) < 0):
+            raise DatasetError(f"{where}: feedback_t must not decrease")
+        if np.any((fv < 0) | (fv > 1)):
+            bad = float(fv[(fv < 0) | (fv > 1)][0])
+            raise DatasetError(f"{where}: feedback value {bad:g} outside [0, 1] (1 = good, 0 = bad, or a score)")
+        if self.kind != "feedback":
+            return
+        ftype = self.meta.get("feedback_type")
+        if ftype not in FEEDBACK_TYPES:
+            raise DatasetError(f"{where}: a feedback segment needs meta feedback_type in {FEEDBACK_TYPES}, "
+                               f"got {ftype!r}")
+        if ftype == "discrete" and not np.all(np.isin(fv, (0.0, 1.0))):
+            raise DatasetError(f"{where}: discrete feedback must be 1 (good) or 0 (bad); use feedback_type "
+                               "'continuous' for scores")
+        if self.theta.shape[1] == 0:
+            raise DatasetError(f"{where}: a feedback segment needs the parameter set in force (theta) per step")
+        names = self.meta.get("space")
+        if names is not None and len(names) != self.theta.shape[1]:
+            raise DatasetError(f"{where}: theta has {self.theta.shape[1]} columns, meta space names {len(names)}")
+        lib = self.meta.get("library")
+        if np.any(self.arm >= 0):
+            if not lib:
+                raise DatasetError(f"{where}: arm indices without a meta library")
+            if int(self.arm.max()) >= len(lib) or int(self.arm.min()) < -1:
+                raise DatasetError(f"{where}: arm index {int(self.arm.max())} outside the library of {len(lib)}")
 
 
 def sub_segment(seg: Segment, a: int, b: int) -> Segment:
     """Steps a..b-1 of a segment, plans re-indexed."""
     a, b = max(0, a), min(len(seg), b)
     off = seg.plan_offsets
+    t_lo = seg.t[a] if a < len(seg) else np.inf
+    t_hi = seg.t[b] if b < len(seg) else np.inf
+    keep = (seg.feedback_t >= t_lo) & (seg.feedback_t < t_hi) if a > 0 or b < len(seg) else \
+        np.ones(len(seg.feedback_t), dtype=bool)
     return Segment(seg.kind, seg.t[a:b], seg.scan[a:b], seg.pose[a:b], seg.vel[a:b], seg.action[a:b],
                    seg.goal[a:b], seg.plan_xy[off[a]:off[b]], off[a:b + 1] - off[a], seg.feedback[a:b],
-                   dict(seg.meta))
+                   dict(seg.meta), seg.theta[a:b], seg.arm[a:b], seg.feedback_t[keep], seg.feedback_value[keep])
 
 
 class SegmentRecorder:
@@ -110,9 +179,13 @@ class SegmentRecorder:
         self.meta = dict(meta or {})
         self._rows: dict[str, list] = {k: [] for k in ("t", "scan", "pose", "vel", "action", "goal", "feedback")}
         self._plans: list[np.ndarray] = []
+        self._theta: list[np.ndarray] = []
+        self._arm: list[int] = []
+        self._signals: list[tuple[float, float]] = []
 
     def add(self, t: float, scan: np.ndarray, pose, vel, action, goal, plan: np.ndarray | None = None,
-            feedback: int = 0) -> None:
+            feedback: int = 0, theta: np.ndarray | None = None, arm: int = -1) -> None:
+        """One step. theta/arm: the parameter set in force and its library index (feedback segments)."""
         r = self._rows
         r["t"].append(float(t))
         r["scan"].append(np.asarray(scan, dtype=np.float32))
@@ -122,6 +195,15 @@ class SegmentRecorder:
         r["goal"].append(np.asarray(goal, dtype=np.float64)[:2])
         r["feedback"].append(int(feedback))
         self._plans.append(np.zeros((0, 2)) if plan is None else np.asarray(plan, dtype=np.float64).reshape(-1, 2))
+        self._theta.append(np.zeros(0) if theta is None else np.asarray(theta, dtype=np.float64).reshape(-1))
+        self._arm.append(int(arm))
+
+    def signal(self, t: float, value: float) -> None:
+        """An evaluative feedback signal e (1 good / 0 bad, or a score in [0, 1]) arriving at time t; the step
+        being recorded then gets the coarse per-step mark (+1 if e >= 0.5, else -1)."""
+        self._signals.append((float(t), float(value)))
+        if self._rows["feedback"]:
+            self._rows["feedback"][-1] = 1 if value >= 0.5 else -1
 
     def __len__(self) -> int:
         return len(self._rows["t"])
@@ -137,6 +219,13 @@ class SegmentRecorder:
                       np.array(r["action"]).reshape(-1, 2), np.array(r["goal"]).reshape(-1, 2),
                       np.concatenate(self._plans) if self._plans else np.zeros((0, 2)), offsets,
                       np.array(r["feedback"], dtype=np.int8), dict(self.meta))
+        widths = {len(th) for th in self._theta}
+        if len(widths) > 1:
+            raise DatasetError(f"{self.kind} recording: theta of different lengths {sorted(widths)}")
+        seg.theta = np.array(self._theta, dtype=np.float64).reshape(len(r["t"]), -1)
+        seg.arm = np.array(self._arm, dtype=np.int16)
+        sig = np.array(self._signals, dtype=np.float64).reshape(-1, 2)
+        seg.feedback_t, seg.feedback_value = sig[:, 0].copy(), sig[:, 1].astype(np.float32)
         seg.validate(f"{self.kind} recording")
         return seg
 
@@ -185,9 +274,10 @@ class InteractionDataset:
         i = len(self.index["segments"])
         name = f"seg_{i:05d}.npz"
         buf = io.BytesIO()
-        np.savez_compressed(buf, **{k: getattr(seg, k) for k in ARRAYS})
+        np.savez_compressed(buf, **{k: getattr(seg, k) for k in ARRAYS + ARRAYS_V2})
         data = buf.getvalue()
         write_bytes_atomic(self.root / name, data)
+        self.index["version"] = VERSION  # the new segment holds version-2 arrays; earlier segments still load
         self.index["segments"].append({"file": name, "kind": seg.kind, "n": len(seg),
                                        "sha256": hashlib.sha256(data).hexdigest(), "meta": seg.meta})
         self._write_index()
@@ -207,6 +297,7 @@ class InteractionDataset:
         try:
             with np.load(io.BytesIO(data)) as z:
                 arrays = {k: z[k] for k in ARRAYS}
+                arrays.update({k: z[k] for k in ARRAYS_V2 if k in z.files})  # version-1 files have none
         except (KeyError, ValueError, OSError) as exc:
             raise DatasetError(f"{path}: unreadable segment ({exc})") from None
         seg = Segment(entry["kind"], meta=entry.get("meta", {}), **arrays)

@@ -31,11 +31,13 @@ class Learner(Protocol):
 LEARNERS: dict[str, str] = {
     "appld": "appl.learners.appld:learn",
     "appli": "appl.learners.appli:learn",
+    "apple": "appl.learners.apple:learn",
     "applr": "appl.learners.applr:learn",
 }
 DATA_KINDS: dict[str, tuple[str, ...]] = {
     "appld": ("demonstration",),
     "appli": ("intervention", "observation"),
+    "apple": ("feedback",),
 }
 
 

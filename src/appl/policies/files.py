@@ -79,6 +79,7 @@ def check_space(path: str | Path, blob: dict, space: ParamSpace | None) -> Param
 FILE_KINDS: dict[str, str] = {
     "neural": "appl.policies.neural:NeuralPolicy",
     "library": "appl.policies.library:ParameterLibraryPolicy",
+    "feedback": "appl.policies.feedback:FeedbackPolicy",
 }
 
 

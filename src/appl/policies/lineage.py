@@ -34,6 +34,9 @@ def segments_digest(segments: Sequence[Any]) -> str:
         digest.update(seg.kind.encode())
         for name in ("t", "scan", "pose", "vel", "action", "goal", "plan_xy", "plan_offsets", "feedback"):
             digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
+        if seg.kind == "feedback":  # evaluative feedback (interaction format version 2)
+            for name in ("theta", "arm", "feedback_t", "feedback_value"):
+                digest.update(np.ascontiguousarray(getattr(seg, name)).tobytes())
     return digest.hexdigest()
 
 

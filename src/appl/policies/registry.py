@@ -288,3 +288,5 @@ register_policy_kind("neural", _file_builder("appl.policies.neural:NeuralPolicy"
                      help="a learned neural parameter policy file (APPLR): neural:policy.pt")
 register_policy_kind("library", _file_builder("appl.policies.library:ParameterLibraryPolicy"),
                      help="a parameter library with its context predictor (APPLD, APPLI): library:policy.pt")
+register_policy_kind("feedback", _file_builder("appl.policies.feedback:FeedbackPolicy"),
+                     help="a parameter policy learned from evaluative feedback (APPLE): feedback:policy.pt")
