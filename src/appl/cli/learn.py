@@ -10,6 +10,7 @@ on the recorded world when the data names one, and the evaluation is recorded in
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import inspect
 import time
@@ -101,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
     base = None
     if args.base:
         base = load_policy(args.base)
+        if hasattr(cfg, "library") and cfg.library is None:  # APPLE: the base's library
+            cfg = dataclasses.replace(cfg, library=str(Path(args.base).resolve()))
         box = learner_space(cfg)
         if box is not None and base.space.params != box.params:
             raise CliError(f"--base {args.base} is a policy over Theta {base.space.name!r}, {method.upper()} learns "

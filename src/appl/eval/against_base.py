@@ -21,7 +21,7 @@ from appl.policies.lineage import LINEAGE_KEY
 from appl.policies.registry import PolicySpec, file_spec, fixed_spec
 
 #: policy-file kind -> the registered policy kind that builds it
-FILE_POLICY_KIND = {"neural": "neural", "library": "library"}
+FILE_POLICY_KIND = {"neural": "neural", "library": "library", "feedback": "feedback"}
 
 
 def policy_file_spec(name: str, path: str | Path) -> PolicySpec:

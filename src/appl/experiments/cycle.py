@@ -50,10 +50,12 @@ from appl.datasets.interaction import InteractionDataset, Segment
 from appl.episode.runner import EpisodeConfig
 from appl.errors import ApplError
 from appl.eval.against_base import evaluate_against_base, policy_file_spec, record_evaluation
+from appl.humans.evaluator import EvaluatorTraits
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
 from appl.learners.appld import APPLDConfig
+from appl.learners.apple import APPLEConfig
 from appl.learners.appli import APPLIConfig
 from appl.learners.applr2 import APPLR2Config
 from appl.learners.bc import CMAConfig
@@ -82,7 +84,11 @@ class CycleConfig:
     rules: the satisfaction rule (the intervention triggers) and the interventions of the interventions user.
     user_seed: seed of the simulated users (user k gets user_seed + k).
     appld, appli: the learners' configs (bc_space appl8: one Theta for the whole cycle).
-    apple: settings passed to APPLE's config as `--set` overrides (section.field=value), when APPLE is present.
+    apple: APPLE's config (discrete APPLE over the deployed policy's parameter library: the seed's "APPLE
+        improves the context predictor of APPLI").
+    evaluator: the feedback user's traits (appl.humans.evaluator).
+    apple_runs, apple_round_size, apple_budget: the feedback user's watched runs, runs per policy update and the
+        wall-clock budget (s) of the online learning (appl.experiments.apple.train_online).
     applr1: the pi_R policy file ("" = the shipped src/appl/data/applr.pt).
     train_worlds: the simulation environments E (default the BARN training worlds; gen:50@applr without BARN).
     compare_trials: trials per training world of the comparison of each pi with pi_R.
@@ -99,7 +105,11 @@ class CycleConfig:
     user_seed: int = 0
     appld: APPLDConfig = field(default_factory=lambda: APPLDConfig(bc_space=CYCLE_THETA, cma=CMAConfig(maxiter=40)))
     appli: APPLIConfig = field(default_factory=lambda: APPLIConfig(bc_space=CYCLE_THETA, cma=CMAConfig(maxiter=40)))
-    apple: tuple[str, ...] = ()
+    apple: APPLEConfig = field(default_factory=APPLEConfig)
+    evaluator: EvaluatorTraits = field(default_factory=EvaluatorTraits)
+    apple_runs: int = 8
+    apple_round_size: int = 2
+    apple_budget: float = 900.0
     applr1: str = ""
     train_worlds: str = "barn:train@applr"
     compare_trials: int = 2
@@ -113,7 +123,7 @@ class CycleConfig:
         bad = [m for m in self.modalities if m not in MODALITY_LEARNER]
         if bad:
             raise CycleError(f"unknown modality {bad[0]!r}; use {', '.join(MODALITY_LEARNER)}")
-        for name in ("judge_trials", "eval_trials", "compare_trials"):
+        for name in ("judge_trials", "eval_trials", "compare_trials", "apple_runs", "apple_round_size"):
             if getattr(self, name) < 1:
                 raise CycleError(f"{name} must be >= 1 (got {getattr(self, name)})")
         if self.appld.bc_space != CYCLE_THETA or self.appli.bc_space != CYCLE_THETA:
@@ -132,6 +142,7 @@ def quick_config(seed: int = 0) -> CycleConfig:
         appld=APPLDConfig(bc_space=CYCLE_THETA, cma=cma, classifier_epochs=10),
         appli=APPLIConfig(bc_space=CYCLE_THETA, cma=cma, classifier_epochs=10, lr=1e-3, confident_share=0.0,
                           translation_views=0),
+        apple=APPLEConfig(epochs=10), apple_runs=2, apple_round_size=2, apple_budget=120.0,
         train_worlds="gen:2@applr", compare_trials=1,
         applr2=APPLR2Config(total_steps=30, learning_starts=15, critic_warmup=10, batch_size=16, checkpoint_every=10,
                             seed=seed),
@@ -209,30 +220,36 @@ def _interaction(modality: str, world, spec: str, cfg: CycleConfig, user: int, i
     elif modality == "interventions":
         segs = list(interventions) + list(observations)
     else:
-        raise CycleError("feedback: no simulated feedback user is available in this appl (APPLE's branch)")
+        raise CycleError("feedback is learned online (appl.experiments.apple.train_online), not from one recording")
     for s in segs:
         s.meta["world_spec"] = spec
     return segs
 
 
 def _learner_config(method: str, cfg: CycleConfig):
-    if method == "appld":
-        return cfg.appld
-    if method == "appli":
-        return cfg.appli
-    import importlib
-
-    from appl.config import apply_overrides
-    from appl.learners.base import LEARNERS
-
-    module = importlib.import_module(LEARNERS[method].split(":")[0])
-    cls = getattr(module, f"{method.upper()}Config", None)
-    if cls is None:
-        raise CycleError(f"learner {method!r} has no {method.upper()}Config beside its learn function")
-    return apply_overrides(cls(), list(cfg.apple))
+    return {"appld": cfg.appld, "appli": cfg.appli}[method]
 
 
-def deploy_stage(out: Path, k: int, cfg: CycleConfig, deployed: Path, world, log: Callable[[str], None]) -> dict:
+def _feedback_stage(folder: Path, k: int, cfg: CycleConfig, deployed: Path, world, workers,
+                    log: Callable[[str], None]):
+    """The feedback user (Alg. 4 line 11, evaluative feedback): online discrete APPLE over the deployed policy's
+    parameter library, the simulated evaluator watching; returns (policy, data folder)."""
+    from appl.experiments.apple import train_online
+    from appl.policies.feedback import FeedbackPolicy
+
+    acfg = dataclasses.replace(cfg.apple, library=str(deployed.resolve()), seed=cfg.seed, continuous=False)
+    traits = dataclasses.replace(cfg.evaluator, feedback="discrete")
+    state = train_online(folder / "apple", world, acfg, traits, cfg.apple_runs, cfg.apple_round_size,
+                         workers or 2, cfg.apple_budget, cfg.time_limit, seed=cfg.seed + k,
+                         log=lambda m: log(f"  {m}"))
+    policy = FeedbackPolicy.load(folder / "apple" / "policy.pt")
+    policy.meta["online"] = {**policy.meta.get("online", {}), "runs": state["runs"], "signals": state["signals"],
+                             "stopped": state.get("stopped")}
+    return policy, folder / "apple" / "feedback.appldata"
+
+
+def deploy_stage(out: Path, k: int, cfg: CycleConfig, deployed: Path, world, log: Callable[[str], None],
+                 workers: int | None = None) -> dict:
     """Alg. 4 lines 9-15 in environment k (0-based): judge, interact, learn, deploy, add to Pi."""
     from appl.learners.base import LEARNERS, get_learner
 
@@ -259,14 +276,17 @@ def deploy_stage(out: Path, k: int, cfg: CycleConfig, deployed: Path, world, log
             "nothing learned")
         return _finish(folder, {**record, "deployed_after": deployed.name, "learned": None,
                                 "missing_learner": method}, t0)
-    if method == "apple":
-        raise CycleError("APPLE is registered but the cycle has no simulated feedback user yet")
-    segments = _interaction(modality, world, spec, cfg, k, interventions, observations)
-    data = _save_data(folder / "data.appldata", segments)
-    log(f"env {k + 1}: {modality}: {len(segments)} segments ({sum(len(s) for s in segments)} steps) -> "
-        f"{method.upper()}")
     t_learn = time.perf_counter()
-    learned = get_learner(method)(segments, _learner_config(method, cfg), log=lambda m: log(f"  {m}"))
+    if method == "apple":
+        log(f"env {k + 1}: feedback: the user watches up to {cfg.apple_runs} runs -> APPLE (online)")
+        learned, data = _feedback_stage(folder, k, cfg, deployed, world, workers, log)
+    else:
+        segments = _interaction(modality, world, spec, cfg, k, interventions, observations)
+        data = _save_data(folder / "data.appldata", segments)
+        log(f"env {k + 1}: {modality}: {len(segments)} segments ({sum(len(s) for s in segments)} steps) -> "
+            f"{method.upper()}")
+        t_learn = time.perf_counter()
+        learned = get_learner(method)(segments, _learner_config(method, cfg), log=lambda m: log(f"  {m}"))
     learn_seconds = time.perf_counter() - t_learn
     lineage = learned.meta[LINEAGE_KEY]
     for d in lineage["data"]:
@@ -408,7 +428,7 @@ def run_cycle(out: str | Path, cfg: CycleConfig | None = None, barn_root=None, w
     for k, world in enumerate(worlds):
         done = _stage_done(out / "stages" / f"{k + 1:02d}-env{k + 1}")
         if done is None:
-            done = deploy_stage(out, k, cfg, deployed, world, log)
+            done = deploy_stage(out, k, cfg, deployed, world, log, workers)
         else:
             log(f"env {k + 1}: done before ({'satisfied' if done['satisfied'] else 'learned ' + str(done['learned'])})")
         stages.append({"stage": f"{k + 1:02d}-env{k + 1}", **done})
