@@ -236,8 +236,13 @@ def _feedback_stage(folder: Path, k: int, cfg: CycleConfig, deployed: Path, worl
     parameter library, the simulated evaluator watching; returns (policy, data folder)."""
     from appl.experiments.apple import train_online
     from appl.policies.feedback import FeedbackPolicy
+    from appl.policies.files import read_blob
 
-    acfg = dataclasses.replace(cfg.apple, library=str(deployed.resolve()), seed=cfg.seed, continuous=False)
+    has_library = read_blob(deployed).get("kind") in ("library", "feedback")
+    if not has_library:
+        log(f"  {deployed.stem} has no parameter library: APPLE chooses among the authors' named sets")
+    acfg = dataclasses.replace(cfg.apple, library=str(deployed.resolve()) if has_library else None, seed=cfg.seed,
+                               continuous=False)
     traits = dataclasses.replace(cfg.evaluator, feedback="discrete")
     state = train_online(folder / "apple", world, acfg, traits, cfg.apple_runs, cfg.apple_round_size,
                          workers or 2, cfg.apple_budget, cfg.time_limit, seed=cfg.seed + k,
