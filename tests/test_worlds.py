@@ -294,7 +294,8 @@ def test_course_contents() -> None:
     assert {"open", "corridor", "gap", "curve"} <= set(COURSES["appld"])
     assert sorted(COURSES["appli-train"]) == sorted(COURSES["appli-unseen"])
     assert COURSES["appli-train"] != COURSES["appli-unseen"]
-    assert set(KINDS) <= set(COURSES["all"])
+    assert set(KINDS) - {"squeeze"} <= set(COURSES["all"])  # the squeeze (Env. 3's extra-narrow part) is in env3
+    assert "squeeze" in COURSES["env3"]
     seeded = [make_course(["field"], seed=s).circles for s in (0, 0, 1)]
     assert np.array_equal(seeded[0], seeded[1]) and not np.array_equal(seeded[0], seeded[2])
 
