@@ -416,6 +416,22 @@ def run_cycle(out: str | Path, cfg: CycleConfig | None = None, barn_root=None, w
     if pi_r.space.name != CYCLE_THETA:
         raise CycleError(f"APPLR1 {applr1} acts in Theta {pi_r.space.name!r}; the cycle's Theta is {CYCLE_THETA}")
     open_cycle(out, cfg)
+    from appl.eval.protocols import EvalError
+    from appl.eval.runner import _Lock
+
+    lock = _Lock(out)
+    try:
+        lock.__enter__()
+    except EvalError as exc:
+        raise CycleError(str(exc).replace("another evaluation", "another cycle run")) from None
+    try:
+        return _run_stages(out, cfg, worlds, applr1, barn_root, workers, log)
+    finally:
+        lock.__exit__(None, None, None)
+
+
+def _run_stages(out: Path, cfg: CycleConfig, worlds: list, applr1: Path, barn_root, workers,
+                log: Callable[[str], None]) -> dict[str, Any]:
     t_start = time.perf_counter()
     stages: list[dict] = []
 
