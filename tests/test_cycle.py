@@ -95,6 +95,14 @@ def test_a_cycle_folder_of_another_configuration_is_refused(tmp_path):
     with pytest.raises(CycleError, match=r"another configuration \(judge_trials\)"):
         open_cycle(tmp_path / "c", CycleConfig(**{**cfg.__dict__, "judge_trials": 5}))
     assert json.loads((tmp_path / "c" / "config.json").read_text()) == saved  # nothing overwritten
+    import os
+    import socket
+
+    from appl.experiments.cycle import run_cycle
+
+    (tmp_path / "c" / ".lock").write_text(f"{socket.gethostname()} {os.getpid()}")
+    with pytest.raises(CycleError, match="in use by another cycle run"):
+        run_cycle(tmp_path / "c", cfg)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "x.txt").write_text("x")
     with pytest.raises(CycleError, match="not a cycle folder"):
