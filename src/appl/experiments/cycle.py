@@ -647,8 +647,9 @@ def write_cycle_report(out: Path, cfg: CycleExperimentConfig, record: dict, tabl
     for k, row in table.items():
         sp = SEED_P.get(k)
         p = "-" if row["p"] is None else f"{row['p']:.2g}"
+        taught = "-" if not row["taught_here"] else f"{row['taught_here']}: {'yes' if row['taught_is_best'] else 'no'}"
         lines.append(f"| {k} | {' vs '.join(row['best'])} | {p}"
-                     f" | {row['taught_here'] or '-'}: {'yes' if row['taught_is_best'] else 'no'} | "
+                     f" | {taught} | "
                      f"{sp[0] + ' vs ' + sp[1] if sp else '-'} | {sp[2] if sp else '-'} |")
     lines += ["", "## APPLR2 vs APPLR1 on BARN (applr-paper protocol)", ""]
     if "skipped" in barn:

@@ -66,7 +66,9 @@ def describe(node: PolicyNode) -> str:
         if "sha256" in d:
             data.append(f"{d.get('kind')} {str(d.get('sha256'))[:10]} ({d.get('segments')} seg)")
         else:
-            data.append(f"{d.get('kind')} {d.get('worlds', '')}".strip())
+            worlds = d.get("worlds", "")
+            worlds = ",".join(map(str, worlds)) if isinstance(worlds, (list, tuple)) else str(worlds)
+            data.append(f"{d.get('kind')} {worlds}".strip())
     parts = [f"{node.name}  [{lin.get('learner')}]", f"sha {node.sha256[:10]}"]
     if data:
         parts.append("data " + "; ".join(data))
