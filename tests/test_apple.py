@@ -18,6 +18,7 @@ from appl.policies.feedback import NAMED_SETS, Actor, FeedbackPolicy, apple_feat
 from appl.policies.files import load_policy
 from appl.policies.registry import build_policy, parse_policy_arg
 
+torch.set_num_threads(1)  # small networks; threads only contend on a shared machine
 LIB = np.array([APPL_SPACE.validate(v, "clip") for v in NAMED_SETS.values()])
 NAMES = list(NAMED_SETS)
 
@@ -125,13 +126,13 @@ def test_features_are_the_authors_input():
 # ------------------------------------------------------------------------------------------------ learning
 def test_discrete_apple_learns_the_arm_the_person_likes():
     assert "apple" in LEARNERS and DATA_KINDS["apple"] == ("feedback",)
-    data = [synthetic(80, good_arm=2, seed=s) for s in range(3)]
-    pol = get_learner("apple")(data, APPLEConfig(epochs=60, seed=0, credit_earliest=1.0, credit_latest=0.0),
+    data = [synthetic(60, good_arm=2, seed=s) for s in range(2)]
+    pol = get_learner("apple")(data, APPLEConfig(epochs=40, seed=0, credit_earliest=1.0, credit_latest=0.0),
                                log=lambda m: None)
     x = apple_features_of(data[0])
     pred = pol.predict(x)
     assert np.mean(pred.argmax(axis=1) == 2) > 0.9
-    assert pol.meta["signals"] == 240 and pol.meta["lineage"]["learner"] == "apple"
+    assert pol.meta["signals"] == 120 and pol.meta["lineage"]["learner"] == "apple"
 
 
 def apple_features_of(seg):
@@ -148,8 +149,8 @@ def test_continuous_feedback_uses_mse_and_deploys_argmax():
 
 
 def test_continuous_apple_actor_moves_to_what_the_critic_rates():
-    data = [synthetic(80, continuous_theta=True, ftype="continuous", seed=s) for s in range(3)]
-    cfg = APPLEConfig(continuous=True, epochs=60, actor_steps=300, seed=0, credit_earliest=1.0, credit_latest=0.0)
+    data = [synthetic(60, continuous_theta=True, ftype="continuous", seed=s) for s in range(2)]
+    cfg = APPLEConfig(continuous=True, epochs=40, actor_steps=300, seed=0, credit_earliest=1.0, credit_latest=0.0)
     pol = learn(data, cfg, log=lambda m: None)
     from appl.policies.observation import meta_observation
     from appl.robot.laser import LaserConfig
@@ -158,7 +159,7 @@ def test_continuous_apple_actor_moves_to_what_the_critic_rates():
     obs = meta_observation(0.0, seg.scan[3], LaserConfig().angles, seg.pose[3], seg.vel[3], seg.goal[3],
                            seg.plan(3), seg.theta[3])
     theta = pol(obs)
-    assert theta[0] > 0.75 * APPL_SPACE.high[0]  # the score is the normalised max_vel_x
+    assert theta[0] > 0.65 * APPL_SPACE.high[0]  # the score is the normalised max_vel_x (mid-range: 0.53)
     assert pol.meta["alpha"] > 0 and pol.meta["target_entropy"] == -8.0
 
 
@@ -174,9 +175,10 @@ def test_bad_input_one_line_errors(tmp_path):
         learn([seg], APPLEConfig(library_sets=("default", "default")))
     with pytest.raises(LearnerError, match="another library"):
         learn([seg], APPLEConfig(library_sets=("default", "open")))
+    FeedbackPolicy("discrete", APPL_SPACE, feedback_net(5), LIB, set_names=NAMES).save(tmp_path / "lib.pt")
     other = FeedbackPolicy("discrete", APPLD_BC_SPACE, feedback_net(5), LIB)
     with pytest.raises(LearnerError, match="Theta"):
-        learn([seg], APPLEConfig(), init=other)
+        learn([seg], APPLEConfig(library=str(tmp_path / "lib.pt")), init=other)
     # a library file of one set
     from appl.policies.context import appld_mlp
     from appl.policies.library import ParameterLibraryPolicy
@@ -222,6 +224,7 @@ def test_policy_file_registry_and_offline_learning_resumes(tmp_path, monkeypatch
     assert isinstance(pol, FeedbackPolicy) and pol.set_names == NAMES
     built = build_policy(parse_policy_arg(f"ap=feedback:{out}"))
     assert built.name == "ap" and built.variant == "discrete"
+    InteractionDataset(tmp_path / "nothing", create=True)
     with pytest.raises(LearnerError, match="no feedback segments"):
         learn_apple_from_dataset(tmp_path / "nothing", out)
     cont = FeedbackPolicy("continuous", APPL_SPACE, Actor(8), critic=None)

@@ -352,7 +352,7 @@ def _fit_actor(actor: Actor, critic: torch.nn.Module, log_alpha: torch.Tensor, s
         opt_t.zero_grad()
         t_loss.backward()
         opt_t.step()
-        f_mean, logp_mean = float(f.mean()), float(logp.mean())
+        f_mean, logp_mean = f.mean().item(), logp.mean().item()
     for p in critic.parameters():
         p.requires_grad_(True)
     actor.eval()
@@ -369,6 +369,7 @@ def learn_apple_from_dataset(data_dir: str | Path, out: str | Path, library: str
     resumes from OUT.ckpt."""
     from appl.datasets.interaction import InteractionDataset
 
+    torch.set_num_threads(1)  # small networks: more threads only wait on each other on a shared machine
     cfg = dataclasses.replace(config or APPLEConfig(), continuous=continuous,
                               library=None if library is None else str(library))
     try:
