@@ -116,12 +116,13 @@ def _collect(world: World, traits: EvaluatorTraits, person_seed: int, policy_pat
     import torch
 
     torch.set_num_threads(1)
+    cpu0 = time.process_time()
     pol = FeedbackPolicy.load(policy_path)
     pol.epsilon, pol.explore = epsilon, explore
     pol.reseed(seed)
     ev = SimulatedEvaluator(world, traits, person_seed)
     seg, res = ev.watch(pol, seed=seed, config=EpisodeConfig(time_limit=time_limit), meta={"epsilon": epsilon})
-    return seg, res.summary()
+    return seg, {**res.summary(), "cpu_seconds": time.process_time() - cpu0}
 
 
 def initial_policy(cfg: APPLEConfig, lib: np.ndarray | None, names: list[str], space) -> FeedbackPolicy:
@@ -185,20 +186,23 @@ def train_online(out: Path, world: World, cfg: APPLEConfig, traits: EvaluatorTra
             collect = time.perf_counter() - t0
             for seg, _ in results:
                 data.append(seg)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             segs = data.segments("feedback")
             policy = learn(segs, cfg, log=lambda m: None, init=policy)
             learn_s = time.perf_counter() - t1
+            cpu = sum(r.get("cpu_seconds", 0.0) for _, r in results) + time.process_time() - c1
             policy.meta.update(online={"runs": len(segs), "world": world.name})
             policy.save(policy_path)
             rnd = {"runs": ks, "epsilon": eps, "outcomes": [r["outcome"] for _, r in results],
                    "times": [r["time"] for _, r in results], "signals": [len(s.feedback_t) for s, _ in results],
                    "good": [int(np.sum(s.feedback_value >= 0.5)) for s, _ in results],
-                   "collect_seconds": collect, "learn_seconds": learn_s, "loss": policy.meta.get("loss_last")}
+                   "collect_seconds": collect, "learn_seconds": learn_s, "cpu_seconds": cpu,
+                   "loss": policy.meta.get("loss_last")}
             state["rounds"].append(rnd)
             state["runs"] = len(segs)
             state["collect_seconds"] += collect
             state["learn_seconds"] += learn_s
+            state["cpu_seconds"] = state.get("cpu_seconds", 0.0) + cpu
             state["signals"] = int(sum(len(s.feedback_t) for s in segs))
             state["driving_seconds"] = float(sum(s.meta.get("time", 0.0) for s in segs))
             write_json_atomic(state_path, state)
@@ -264,12 +268,14 @@ def plot_choices(path: Path, runs: list[tuple[str, World, object, FeedbackPolicy
             arms = np.asarray(pol.arms)
             idx = np.clip(np.searchsorted(tt, ts, side="right") - 1, 0, len(arms) - 1)
             cmap = plt.get_cmap("tab10")
+            iv, ii = pol.space.index("max_vel_x"), pol.space.index("inflation_radius")
+            labels = [f"{n} (v {th[iv]:.2f}, infl. {th[ii]:.2f})" for n, th in zip(pol.set_names, pol.library)]
             for a in range(len(pol.library)):
                 m = arms[idx] == a
-                ax.scatter(xs[m], ys[m], s=4, color=cmap(a), label=pol.set_names[a])
+                ax.scatter(xs[m], ys[m], s=4, color=cmap(a), label=labels[a])
             ax2.step(tt[:len(arms)], arms, where="post", color="k")
             ax2.set_yticks(range(len(pol.library)))
-            ax2.set_yticklabels(pol.set_names)
+            ax2.set_yticklabels(labels, fontsize=7)
             ax2.set_ylabel("parameter set")
         else:
             sp = ax.scatter(xs, ys, s=4, c=np.interp(ts, tt, th[:, 0]), cmap="viridis")
@@ -353,7 +359,8 @@ def run_apple_experiment(out: str | Path, cfg: APPLEExperimentConfig | None = No
                           "driving_seconds": state["driving_seconds"],
                           "signals_per_driving_second": state["signals"] / max(state["driving_seconds"], 1e-9),
                           "collect_seconds": state["collect_seconds"], "learn_seconds": state["learn_seconds"],
-                          "wall_seconds": seconds, "stopped": state["stopped"], "rounds": state["rounds"],
+                          "wall_seconds": seconds, "cpu_seconds": state.get("cpu_seconds"),
+                          "stopped": state["stopped"], "rounds": state["rounds"],
                           "evaluator": dataclasses.asdict(traits)}
         policies[name] = final
 
@@ -423,6 +430,7 @@ def print_result(result: dict) -> None:
     for name, rec in result["learning"].items():
         print(f"{name}: {rec['runs']} runs, {rec['signals']} feedback signals over {rec['driving_seconds']:.0f} s of "
               f"driving ({rec['signals_per_driving_second']:.2f}/s), learning wall time {rec['wall_seconds']:.0f} s "
-              f"(collection {rec['collect_seconds']:.0f} s, updates {rec['learn_seconds']:.0f} s)")
+              f"(collection {rec['collect_seconds']:.0f} s, updates {rec['learn_seconds']:.0f} s; "
+              f"CPU {rec.get('cpu_seconds') or 0:.0f} s)")
     for k, v in result["figures"].items():
         print(f"figure ({k}): {v}")
