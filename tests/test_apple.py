@@ -232,6 +232,22 @@ def test_policy_file_registry_and_offline_learning_resumes(tmp_path, monkeypatch
     assert load_policy(tmp_path / "c.pt").variant == "continuous"
 
 
+def test_apple_cli_bad_input_is_one_line(tmp_path, capsys):
+    from appl.cli.apple_cli import main
+
+    assert main(["learn", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "p.pt")]) == 2
+    ds = InteractionDataset(tmp_path / "fb.appldata", laser={"beams": 720}, create=True)
+    ds.append(synthetic(10))
+    assert main(["learn", "--data", str(tmp_path / "fb.appldata"), "--library", str(tmp_path / "missing.pt"),
+                 "--out", str(tmp_path / "p.pt")]) == 2
+    assert main(["learn", "--data", str(tmp_path / "fb.appldata"), "--set", "epochs=0",
+                 "--out", str(tmp_path / "p.pt")]) == 2
+    assert main(["experiment", "--trials", "0", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 4 and all(line.startswith("appl ") for line in err)
+    assert not (tmp_path / "x").exists()
+
+
 # ------------------------------------------------------------------------------------------------ the evaluator
 @pytest.fixture(scope="module")
 def watched():

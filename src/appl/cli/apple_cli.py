@@ -84,6 +84,26 @@ def run_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_from_experiment_args(args: argparse.Namespace) -> int:
+    """`appl experiment apple` from the shared arguments of src/appl/cli/experiment.py (--quick, --workers,
+    --trials (its default 40 means the seed's 5 here), --cma-iters, --barn-worlds (turns the BARN study on),
+    --out)."""
+    from appl.experiments.apple import APPLEExperimentConfig, run_apple_experiment
+
+    trials = getattr(args, "trials", None)
+    cfg = APPLEExperimentConfig(quick=bool(args.quick), workers=getattr(args, "workers", None) or 2,
+                                trials=5 if trials in (None, 40) else int(trials),
+                                cma_iters=getattr(args, "cma_iters", None),
+                                barn=getattr(args, "barn_worlds", None) is not None,
+                                barn_worlds=getattr(args, "barn_worlds", None))
+    try:
+        cfg.check()
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    run_apple_experiment(Path(getattr(args, "out", None) or "runs/experiment-apple"), cfg)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from appl.errors import ApplError
 
