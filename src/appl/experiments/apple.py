@@ -65,7 +65,8 @@ class APPLEExperimentConfig:
     budget_seconds: wall-clock learning budget per variant, feedback collection included (the issue: 15 min).
     time_limit: seconds per collection run.
     library: "appli" = the APPLI library learned here; "named" = apple.library_sets; or a policy file.
-    appli: an APPLI policy file to evaluate and take the library from, instead of learning one.
+    appli: an APPLI policy file to evaluate and take the library from, instead of learning one; "none" = no
+        APPLI column (then library must be "named" or a file).
     cma_iters: CMA-ES generations per APPLI context (None = bc.EXPERIMENT_CMA_ITERS).
     continuous: also learn and evaluate APPLE (cont.).
     barn, barn_worlds, barn_trials: the BARN generalisation study (applr-paper protocol).
@@ -103,8 +104,11 @@ class APPLEExperimentConfig:
             raise ValueError(f"cma_iters must be >= 1 (got {self.cma_iters})")
         if self.library not in ("appli", "named") and not Path(self.library).is_file():
             raise ValueError(f"library {self.library!r}: 'appli', 'named' or an existing policy file")
-        if self.appli is not None and not Path(self.appli).is_file():
-            raise ValueError(f"appli {self.appli!r}: file not found")
+        if self.appli == "none":
+            if self.library == "appli":
+                raise ValueError("appli 'none' needs library 'named' or a policy file")
+        elif self.appli is not None and not Path(self.appli).is_file():
+            raise ValueError(f"appli {self.appli!r}: file not found ('none' = no APPLI column)")
         self.apple.check()
         self.evaluator.check()
 
@@ -302,7 +306,7 @@ def _table(run: Path, names: list[str]) -> dict:
     for n in names:
         t = times[n]
         _, p = welch(t, times["default"]) if n != "default" else (None, None)
-        _, pa = welch(t, times["appli"]) if n.startswith("apple") else (None, None)
+        _, pa = welch(t, times["appli"]) if n.startswith("apple") and "appli" in times else (None, None)
         table[n] = {"mean": float(np.mean(t)), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
                     "trials": len(t), "p_vs_default": p, "p_vs_appli": pa}
     return table
@@ -329,7 +333,7 @@ def run_apple_experiment(out: str | Path, cfg: APPLEExperimentConfig | None = No
         resolve_worlds(barn_spec, None)
 
     # 1. APPLI
-    appli_path, appli_rec = _appli(out, train, cfg, ecfg)
+    appli_path, appli_rec = (None, None) if cfg.appli == "none" else _appli(out, train, cfg, ecfg)
     if cfg.library == "appli":
         lib_file: str | None = str(appli_path)
     elif cfg.library == "named":
@@ -365,7 +369,7 @@ def run_apple_experiment(out: str | Path, cfg: APPLEExperimentConfig | None = No
         policies[name] = final
 
     # 3. the table
-    specs = [fixed_spec("default"), file_spec("appli", "library", appli_path)]
+    specs = [fixed_spec("default")] + ([] if appli_path is None else [file_spec("appli", "library", appli_path)])
     specs += [file_spec(n, "feedback", p) for n, p in policies.items()]
     names_all = [s.name for s in specs]
     protocol = dataclasses.replace(get_protocol("physical-course"), seed=cfg.seed, time_limit=cfg.time_limit)
