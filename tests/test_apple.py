@@ -310,3 +310,15 @@ def test_quick_apple_experiment(tmp_path):
     assert res["learning"]["apple-disc"]["signals"] > 0 and (tmp_path / "x" / "apple-disc_choices.png").exists()
     again = run_apple_experiment(tmp_path / "x", APPLEExperimentConfig(quick=True, workers=2))  # resumes
     assert again["course_tables"] == res["course_tables"]
+
+
+def test_experiment_settings_are_checked_before_work():
+    from appl.experiments.apple import APPLEExperimentConfig
+
+    with pytest.raises(ValueError, match="needs library"):
+        APPLEExperimentConfig(appli="none").check()
+    with pytest.raises(ValueError, match="file not found"):
+        APPLEExperimentConfig(appli="/nonexistent.pt").check()
+    with pytest.raises(ValueError, match="runs"):
+        APPLEExperimentConfig(runs=0).check()
+    APPLEExperimentConfig(appli="none", library="named").check()
