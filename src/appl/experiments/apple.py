@@ -65,7 +65,8 @@ class APPLEExperimentConfig:
     budget_seconds: wall-clock learning budget per variant, feedback collection included (the issue: 15 min).
     time_limit: seconds per collection run.
     library: "appli" = the APPLI library learned here; "named" = apple.library_sets; or a policy file.
-    appli: an APPLI policy file to evaluate and take the library from, instead of learning one.
+    appli: an APPLI policy file to evaluate and take the library from, instead of learning one; "none" = no
+        APPLI column (then library must be "named" or a file).
     cma_iters: CMA-ES generations per APPLI context (None = bc.EXPERIMENT_CMA_ITERS).
     continuous: also learn and evaluate APPLE (cont.).
     barn, barn_worlds, barn_trials: the BARN generalisation study (applr-paper protocol).
@@ -103,8 +104,11 @@ class APPLEExperimentConfig:
             raise ValueError(f"cma_iters must be >= 1 (got {self.cma_iters})")
         if self.library not in ("appli", "named") and not Path(self.library).is_file():
             raise ValueError(f"library {self.library!r}: 'appli', 'named' or an existing policy file")
-        if self.appli is not None and not Path(self.appli).is_file():
-            raise ValueError(f"appli {self.appli!r}: file not found")
+        if self.appli == "none":
+            if self.library == "appli":
+                raise ValueError("appli 'none' needs library 'named' or a policy file")
+        elif self.appli is not None and not Path(self.appli).is_file():
+            raise ValueError(f"appli {self.appli!r}: file not found ('none' = no APPLI column)")
         self.apple.check()
         self.evaluator.check()
 
@@ -116,12 +120,13 @@ def _collect(world: World, traits: EvaluatorTraits, person_seed: int, policy_pat
     import torch
 
     torch.set_num_threads(1)
+    cpu0 = time.process_time()
     pol = FeedbackPolicy.load(policy_path)
     pol.epsilon, pol.explore = epsilon, explore
     pol.reseed(seed)
     ev = SimulatedEvaluator(world, traits, person_seed)
     seg, res = ev.watch(pol, seed=seed, config=EpisodeConfig(time_limit=time_limit), meta={"epsilon": epsilon})
-    return seg, res.summary()
+    return seg, {**res.summary(), "cpu_seconds": time.process_time() - cpu0}
 
 
 def initial_policy(cfg: APPLEConfig, lib: np.ndarray | None, names: list[str], space) -> FeedbackPolicy:
@@ -185,20 +190,23 @@ def train_online(out: Path, world: World, cfg: APPLEConfig, traits: EvaluatorTra
             collect = time.perf_counter() - t0
             for seg, _ in results:
                 data.append(seg)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             segs = data.segments("feedback")
             policy = learn(segs, cfg, log=lambda m: None, init=policy)
             learn_s = time.perf_counter() - t1
+            cpu = sum(r.get("cpu_seconds", 0.0) for _, r in results) + time.process_time() - c1
             policy.meta.update(online={"runs": len(segs), "world": world.name})
             policy.save(policy_path)
             rnd = {"runs": ks, "epsilon": eps, "outcomes": [r["outcome"] for _, r in results],
                    "times": [r["time"] for _, r in results], "signals": [len(s.feedback_t) for s, _ in results],
                    "good": [int(np.sum(s.feedback_value >= 0.5)) for s, _ in results],
-                   "collect_seconds": collect, "learn_seconds": learn_s, "loss": policy.meta.get("loss_last")}
+                   "collect_seconds": collect, "learn_seconds": learn_s, "cpu_seconds": cpu,
+                   "loss": policy.meta.get("loss_last")}
             state["rounds"].append(rnd)
             state["runs"] = len(segs)
             state["collect_seconds"] += collect
             state["learn_seconds"] += learn_s
+            state["cpu_seconds"] = state.get("cpu_seconds", 0.0) + cpu
             state["signals"] = int(sum(len(s.feedback_t) for s in segs))
             state["driving_seconds"] = float(sum(s.meta.get("time", 0.0) for s in segs))
             write_json_atomic(state_path, state)
@@ -264,12 +272,14 @@ def plot_choices(path: Path, runs: list[tuple[str, World, object, FeedbackPolicy
             arms = np.asarray(pol.arms)
             idx = np.clip(np.searchsorted(tt, ts, side="right") - 1, 0, len(arms) - 1)
             cmap = plt.get_cmap("tab10")
+            iv, ii = pol.space.index("max_vel_x"), pol.space.index("inflation_radius")
+            labels = [f"{n} (v {th[iv]:.2f}, infl. {th[ii]:.2f})" for n, th in zip(pol.set_names, pol.library)]
             for a in range(len(pol.library)):
                 m = arms[idx] == a
-                ax.scatter(xs[m], ys[m], s=4, color=cmap(a), label=pol.set_names[a])
+                ax.scatter(xs[m], ys[m], s=4, color=cmap(a), label=labels[a])
             ax2.step(tt[:len(arms)], arms, where="post", color="k")
             ax2.set_yticks(range(len(pol.library)))
-            ax2.set_yticklabels(pol.set_names)
+            ax2.set_yticklabels(labels, fontsize=7)
             ax2.set_ylabel("parameter set")
         else:
             sp = ax.scatter(xs, ys, s=4, c=np.interp(ts, tt, th[:, 0]), cmap="viridis")
@@ -296,7 +306,7 @@ def _table(run: Path, names: list[str]) -> dict:
     for n in names:
         t = times[n]
         _, p = welch(t, times["default"]) if n != "default" else (None, None)
-        _, pa = welch(t, times["appli"]) if n.startswith("apple") else (None, None)
+        _, pa = welch(t, times["appli"]) if n.startswith("apple") and "appli" in times else (None, None)
         table[n] = {"mean": float(np.mean(t)), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
                     "trials": len(t), "p_vs_default": p, "p_vs_appli": pa}
     return table
@@ -323,7 +333,7 @@ def run_apple_experiment(out: str | Path, cfg: APPLEExperimentConfig | None = No
         resolve_worlds(barn_spec, None)
 
     # 1. APPLI
-    appli_path, appli_rec = _appli(out, train, cfg, ecfg)
+    appli_path, appli_rec = (None, None) if cfg.appli == "none" else _appli(out, train, cfg, ecfg)
     if cfg.library == "appli":
         lib_file: str | None = str(appli_path)
     elif cfg.library == "named":
@@ -353,12 +363,13 @@ def run_apple_experiment(out: str | Path, cfg: APPLEExperimentConfig | None = No
                           "driving_seconds": state["driving_seconds"],
                           "signals_per_driving_second": state["signals"] / max(state["driving_seconds"], 1e-9),
                           "collect_seconds": state["collect_seconds"], "learn_seconds": state["learn_seconds"],
-                          "wall_seconds": seconds, "stopped": state["stopped"], "rounds": state["rounds"],
+                          "wall_seconds": seconds, "cpu_seconds": state.get("cpu_seconds"),
+                          "stopped": state["stopped"], "rounds": state["rounds"],
                           "evaluator": dataclasses.asdict(traits)}
         policies[name] = final
 
     # 3. the table
-    specs = [fixed_spec("default"), file_spec("appli", "library", appli_path)]
+    specs = [fixed_spec("default")] + ([] if appli_path is None else [file_spec("appli", "library", appli_path)])
     specs += [file_spec(n, "feedback", p) for n, p in policies.items()]
     names_all = [s.name for s in specs]
     protocol = dataclasses.replace(get_protocol("physical-course"), seed=cfg.seed, time_limit=cfg.time_limit)
@@ -423,6 +434,7 @@ def print_result(result: dict) -> None:
     for name, rec in result["learning"].items():
         print(f"{name}: {rec['runs']} runs, {rec['signals']} feedback signals over {rec['driving_seconds']:.0f} s of "
               f"driving ({rec['signals_per_driving_second']:.2f}/s), learning wall time {rec['wall_seconds']:.0f} s "
-              f"(collection {rec['collect_seconds']:.0f} s, updates {rec['learn_seconds']:.0f} s)")
+              f"(collection {rec['collect_seconds']:.0f} s, updates {rec['learn_seconds']:.0f} s; "
+              f"CPU {rec.get('cpu_seconds') or 0:.0f} s)")
     for k, v in result["figures"].items():
         print(f"figure ({k}): {v}")
