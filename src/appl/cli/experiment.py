@@ -62,7 +62,11 @@ def add(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--barn-trials", type=int, default=None, metavar="N",
                    help="trials per BARN world (default 12, as the seed)")
     i.add_argument("--no-barn", action="store_true", help="skip the BARN study")
-    for p in (r, d, i):
+    e = names.add_parser("apple", help="APPLE (seed Sec. 6): evaluative feedback, training and unseen courses")
+    _common(e, "apple")
+    c = names.add_parser("cycle", help="the cycle of learning (seed Sec. 8): the Env 1-4 table and APPLR2 on BARN")
+    _common(c, "cycle")
+    for p in (r, d, i, e, c):
         p.set_defaults(func=run)
 
 
@@ -81,6 +85,8 @@ def _shorthands(args: argparse.Namespace) -> list[str]:
             items.append(f"applr.total_steps={args.steps}")
         if args.worlds is not None:
             items.append(f"worlds={args.worlds}")
+        return items
+    if args.name in ("apple", "cycle"):
         return items
     sec = args.name
     if args.cma_iters is not None:
@@ -107,6 +113,8 @@ def _shorthands(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.name in ("apple", "cycle"):
+        return _run_people(args)
     if args.name == "applr":
         from appl.experiments.applr import APPLRExperimentConfig as Config
         from appl.experiments.applr import run_applr_experiment as experiment
@@ -128,3 +136,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 
+
+
+def _run_people(args: argparse.Namespace) -> int:
+    """`appl experiment apple` and `appl experiment cycle`."""
+    if args.name == "cycle":
+        from appl.cli.cycle import experiment_config
+        from appl.experiments.cycle import run_cycle_experiment
+
+        sets = [f"table_trials={args.trials}"] if args.trials is not None else []
+        cfg = experiment_config(args.quick, args.seed or 0, sets + list(args.set))
+        run_cycle_experiment(Path(args.out), cfg, barn_root=args.barn, workers=args.workers)
+        return 0
+    from appl.experiments.apple import APPLEExperimentConfig, print_result, run_apple_experiment
+
+    cfg = apply_overrides(APPLEExperimentConfig(quick=args.quick), _shorthands(args) + list(args.set))
+    try:
+        cfg.check()
+    except ValueError as exc:
+        raise CliError(f"experiment apple: {exc}") from None
+    print_result(run_apple_experiment(Path(args.out), cfg))
+    return 0
