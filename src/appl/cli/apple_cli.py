@@ -42,7 +42,7 @@ def run_learn(args: argparse.Namespace) -> int:
 def add_experiment_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="tiny courses and budgets (CI)")
     p.add_argument("--out", default=None, help="output folder (default runs/experiment-apple)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the learning and of the evaluation trials")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--trials", type=int, default=5, help="trials per course (seed: 5)")
     p.add_argument("--runs", type=int, default=None, help="collection runs per APPLE variant (default 12)")

@@ -26,7 +26,7 @@ def add(sub: argparse._SubParsersAction) -> None:
                         "--set train_worlds=barn:0-249/10@applr --set judge_trials=3")
     p.add_argument("--experiment", action="store_true",
                    help="run the cycle experiment (table, t-tests, BARN comparison, report) in --out")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the courses, the simulated users and the learning")
     p.add_argument("--workers", type=int, default=None, help="evaluation processes (default: all cores)")
     add_barn_flag(p)
     p.set_defaults(func=run)

@@ -41,6 +41,9 @@ def add(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-eval", action="store_true", help="do not evaluate the learned policy")
     p.add_argument("--workers", type=int, default=None, help="evaluation processes (default: all cores)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.add_argument("--library", metavar="FILE", help="apple: the policy file holding the parameter library the "
+                   "feedback was collected with (default: --base, else the named sets the data records)")
+    p.add_argument("--continuous", action="store_true", help="apple: learn the continuous policy (seed Eq. 9)")
     add_barn_flag(p)
     p.set_defaults(func=run)
 
@@ -93,7 +96,13 @@ def run(args: argparse.Namespace) -> int:
         check_kinds(method, segments)
     kinds = sorted({s.kind for s in segments})
     print(f"      {len(segments)} segments ({', '.join(kinds)}), {sum(len(s) for s in segments)} steps")
-    cfg = apply_overrides(learner_config(method), args.set)
+    extra = []
+    if method == "apple":
+        extra += [f"library={Path(args.library).resolve()}"] if args.library else []
+        extra += ["continuous=true"] if args.continuous else []
+    elif args.library or args.continuous:
+        raise CliError(f"--library and --continuous are APPLE's; {method} does not take them")
+    cfg = apply_overrides(learner_config(method), extra + list(args.set))
     if hasattr(cfg, "check"):
         try:
             cfg.check()

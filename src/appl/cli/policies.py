@@ -11,7 +11,7 @@ from appl.cli.common import CliError
 
 def add(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("policies", help="the policy files of a folder as a tree of lineage (list) or one record (show)")
-    p.add_argument("action", choices=["list", "show"])
+    p.add_argument("action", choices=["list", "show"], help="list: the lineage tree of a folder; show: one record")
     p.add_argument("path", help="list: a folder of policy files (e.g. a cycle's Pi/); show: a policy file or folder")
     p.set_defaults(func=run)
 

@@ -33,7 +33,7 @@ def _stream(sp: argparse.ArgumentParser) -> None:
 
 def add(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("ros", help="ROS 1: run a policy on a robot, the simulator behind ROS, replay a bag")
-    rs = r.add_subparsers(dest="ros_command", metavar="ACTION")
+    rs = r.add_subparsers(dest="ros_command", metavar="ACTION", help="run (the node), sim, replay")
     run_p = rs.add_parser("run", help="a rospy node that sets move_base's parameters live from a policy")
     run_p.add_argument("--policy", required=True, metavar="FILE",
                        help="a policy file (neural, library) or a parameter YAML (a fixed policy)")
@@ -49,7 +49,7 @@ def add(sub: argparse._SubParsersAction) -> None:
     sim_p = rs.add_parser("sim", help="the simulator behind the Jackal's ROS interface (scan, odometry, plan, "
                           "goal, dynamic_reconfigure servers)")
     sim_p.add_argument("world", help="one world, e.g. gen:seed=3, barn:12, world.yaml")
-    sim_p.add_argument("--seed", type=int, default=0)
+    sim_p.add_argument("--seed", type=int, default=0, help="seed of the laser noise and the start")
     sim_p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
     sim_p.add_argument("--time-limit", type=float, default=100.0, help="seconds per episode (default 100)")
     sim_p.add_argument("--goal-radius", type=float, default=1.0, help="success radius in metres (default 1)")

@@ -16,7 +16,7 @@ def add(sub: argparse._SubParsersAction) -> None:
                    "--policy spec of 'appl evaluate' (default: the Jackal defaults)")
     u.add_argument("--out", default="runs/ui.appldata", help="dataset folder: everything recorded is appended here")
     u.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1: this machine only)")
-    u.add_argument("--port", type=int, default=8765)
+    u.add_argument("--port", type=int, default=8765, help="port on --host (default 8765)")
     u.add_argument("--seed", type=int, default=0, help="seed of the first trial (each new trial adds one)")
     u.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall-clock second (0.5-4)")
     u.add_argument("--time-limit", type=float, default=100.0, help="seconds of simulated time per trial")
