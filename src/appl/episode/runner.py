@@ -3,8 +3,10 @@
 The robot integrates at `jackal.dt` (10 ms); the laser, the costmaps and move_base run at the controller rate
 (20 Hz); the policy is asked for parameters every `policy_period` seconds (seed: 2 s, released code: 1 s).
 A trial ends on success (within `goal_radius` of the goal, or past `success_y` when set), collision (the real
-footprint touches an obstacle) or the time limit. Seeds drive the laser noise and the start jitter, so repeated
-trials differ the way Gazebo trials do.
+footprint touches an obstacle; with `contact="block"` contact does not end the trial, the obstacle stops the base
+instead) or the time limit. With `start_timer_radius` the trial's clock restarts whenever the robot is within that
+distance of its start (BARN's timing runner), and the time limit applies to that clock. Seeds drive the laser noise
+and the start jitter, so repeated trials differ the way Gazebo trials do.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from appl.nav.move_base import NavConfig, NavigationStack
 from appl.nav.params import APPL_SPACE, ParamSpace
 from appl.policies.base import FixedPolicy, MetaObservation, ParameterPolicy
+from appl.robot.contact import block_motion
 from appl.robot.geometry import Geometry
 from appl.robot.jackal import Jackal, JackalConfig, RobotState
 from appl.robot.laser import Laser, LaserConfig, scan_points
@@ -37,6 +40,39 @@ class EpisodeConfig:
     jackal: JackalConfig = field(default_factory=JackalConfig)
     laser: LaserConfig = field(default_factory=LaserConfig)
     nav: NavConfig = field(default_factory=NavConfig)
+    # "end": contact of the real footprint with an obstacle ends the trial (a collision); "block": contact does
+    # not end it, the obstacle stops the motion into it (the robot stalls or slides; BARN's timing runner and the
+    # APPLR code's environment have no collision check).
+    contact: str = "end"
+    # The movement-start timer: the trial clock restarts whenever the robot is within this distance (m) of its
+    # start; the time limit and the reported time are on that clock. None: the clock starts at t = 0.
+    start_timer_radius: float | None = None
+    # With the movement-start timer, a robot that never leaves its start would restart the clock forever: the
+    # trial also ends (a timeout) after this much simulated time. None: 3 x time_limit.
+    max_sim_time: float | None = None
+    # Model every parameter update as the dynamic_reconfigure callbacks ROS runs for it, even when no value
+    # changes (TrajectoryPlannerROS::reconfigureCB; see NavigationStack.reconfigure_callbacks).
+    reconfigure_on_update: bool = False
+
+    def __post_init__(self) -> None:
+        if self.contact not in ("end", "block"):
+            raise ValueError(f"EpisodeConfig.contact must be 'end' or 'block', got {self.contact!r}")
+        r = self.start_timer_radius
+        if r is not None and not (math.isfinite(r) and r > 0):
+            raise ValueError(f"EpisodeConfig.start_timer_radius must be a positive number or None, got {r!r}")
+
+
+@dataclass
+class EpisodeStats:
+    """What a protocol needs beyond the outcome: the clock, in-place rotation, contact and the start trace."""
+
+    timer_start: float = 0.0  # simulated time at which the trial clock last (re)started (s)
+    sim_end: float = 0.0  # simulated time at the end of the trial (s)
+    rotating: float = 0.0  # seconds with an in-place rotation commanded (|v| < 0.01 m/s, |w| > 0.01 rad/s)
+    contact: float = 0.0  # seconds the base was blocked by an obstacle (contact="block")
+    # (t, x, y) at 10 Hz while the robot is within twice the timer radius of its start: enough to recompute
+    # the movement-start timer for any radius up to that
+    start_trace: list[tuple[float, float, float]] = field(default_factory=list)
 
 
 @dataclass
@@ -54,6 +90,7 @@ class EpisodeResult:
     log: dict[str, np.ndarray]
     recovery_log: list[tuple[float, str]]
     stack: NavigationStack | None = None  # the navigation stack at the end (costmaps, last plan), for pictures
+    stats: EpisodeStats = field(default_factory=EpisodeStats)
 
     @property
     def success(self) -> bool:
@@ -138,6 +175,10 @@ class Simulation:
         self.theta_log: list[np.ndarray] = []
         self.theta_t: list[float] = []
         self.scans: list[np.ndarray] = []
+        self.stats = EpisodeStats()
+        self.start_xy = (sx, sy)
+        self.max_sim_time = (cfg.max_sim_time if cfg.max_sim_time is not None else 3.0 * cfg.time_limit) \
+            if cfg.start_timer_radius is not None else cfg.time_limit
 
     @property
     def t(self) -> float:
@@ -175,6 +216,8 @@ class Simulation:
     def set_params(self, theta: np.ndarray) -> np.ndarray:
         """dynamic_reconfigure of the stack; whatever comes in is clipped into Theta."""
         out = self.nav.set_params(theta)
+        if self.cfg.reconfigure_on_update:
+            self.nav.reconfigure_callbacks()
         self.theta_log.append(out.copy())
         self.theta_t.append(self.t)
         return out
@@ -213,25 +256,42 @@ class Simulation:
         lg["state"].append(3 if nav.active_recovery is not None else self.STATE_CODE[nav.state.name])
         if cfg.record_laser:
             self.scans.append(scan.astype(np.float32))
+        st = self.stats
+        if abs(self.cmd[0]) < 0.01 and abs(self.cmd[1]) > 0.01:
+            st.rotating += self.ctrl_dt
+        radius = cfg.start_timer_radius
+        if radius is not None:
+            d0 = math.hypot(s.x - self.start_xy[0], s.y - self.start_xy[1])
+            if d0 <= 2.0 * radius and self.tick_index % 2 == 0:
+                st.start_trace.append((round(t, 3), round(s.x, 4), round(s.y, 4)))
         hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
+        block = cfg.contact == "block"
         for k in range(self.steps_per_ctrl):
-            px, py = s.x, s.y
+            px, py, pyaw = s.x, s.y, s.yaw
             robot.step()
-            self.path_length += math.hypot(s.x - px, s.y - py)
             tt = t + (k + 1) * cfg.jackal.dt
-            if self.geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.05) < 0:
+            if block:
+                (s.x, s.y, s.yaw), blocked = block_motion(self.geometry, (px, py, pyaw), (s.x, s.y, s.yaw), hl, hw)
+                if blocked:
+                    st.contact += cfg.jackal.dt
+            self.path_length += math.hypot(s.x - px, s.y - py)
+            if not block and self.geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.05) < 0:
                 self.outcome, self.t_end = "collision", tt
                 break
+            if radius is not None and math.hypot(s.x - self.start_xy[0], s.y - self.start_xy[1]) <= radius:
+                st.timer_start = tt
+            clock = tt - st.timer_start
             if cfg.success_y is not None:
                 reached = s.y >= cfg.success_y
             else:
                 reached = math.hypot(s.x - world.goal[0], s.y - world.goal[1]) <= cfg.goal_radius
             if reached:
-                self.outcome, self.t_end = "success", tt
+                self.outcome, self.t_end = "success", clock
                 break
-            if tt >= cfg.time_limit - 1e-9:
+            if clock >= cfg.time_limit - 1e-9 or tt >= self.max_sim_time - 1e-9:
                 self.outcome, self.t_end = "timeout", cfg.time_limit
                 break
+        st.sim_end = self.t + self.ctrl_dt if self.outcome is None else t + (k + 1) * cfg.jackal.dt
         self.tick_index += 1
         self.scan = None
         if not self.done and nav.status == "aborted" and abs(s.v) < 1e-6 and abs(s.w) < 1e-6:
@@ -248,7 +308,7 @@ class Simulation:
         nav = self.nav
         return EpisodeResult(self.world.name, self.seed, self.outcome or "timeout", self.t_end, self.path_length,
                              nav.n_recoveries, nav.n_plans, nav.n_control_failures, nav.status == "aborted",
-                             time.perf_counter() - self.wall0, log, nav.recovery_log, nav)
+                             time.perf_counter() - self.wall0, log, nav.recovery_log, nav, self.stats)
 
 
 def run_episode(world: World, policy: ParameterPolicy | None = None, seed: int = 0,

@@ -10,6 +10,14 @@ Each protocol is taken from the papers or the benchmark code (sources in the des
   (y = 14.5) as a direction for the planner, and the line y = 10 is just past the obstacle grid (ends at y = 9.5).
 * physical-course: the seed paper, Sec. 5 (APPLI physical runs): five trials on a course; a robot that gets stuck
   counts 200 s. Here the time limit is 200 s and a failure counts exactly 200 s (penalty 0 s on top).
+* barn-timing: BARN's original benchmark runner (odometry navigation, issue 19): start and goal from the world's
+  A* path in the runner's cell conversion (`appl.world.barn.protocol_start_goal`), success within 0.387 m of the
+  goal, a movement-start timer that restarts whenever the robot is within 0.316 m of its start, a 50 s cap on that
+  timer (a failure counts 50 s), no collision check (contact blocks the base instead of ending the trial).
+* ros-jackal: the APPLR code's BARN environment: start from the A* path (not clamped), the planner's goal 5 m past
+  the path's end, success past y = 11 m, parameters set once per environment step of 1.13 s of simulated time
+  (1 s sleep plus the time the step takes), each setting modelled as ROS's dynamic_reconfigure callbacks, 100 steps
+  cap (113 s), no collision check.
 """
 
 from __future__ import annotations
@@ -21,7 +29,9 @@ from typing import Any
 
 from appl.episode.runner import EpisodeConfig
 
-START_GOALS = ("challenge", "applr")
+START_GOALS = ("challenge", "applr", "barn-timing", "ros-jackal")
+RUNNER_START_GOALS = ("barn-timing", "ros-jackal")  # applied by the harness to worlds loaded with @challenge
+CONTACTS = ("end", "block")
 OUTCOMES = ("success", "collision", "timeout")
 
 
@@ -51,6 +61,10 @@ class Protocol:
     seed: int = 0
     policy_period: float = 1.0  # s between parameter decisions (released APPLR code: 1 s)
     description: str = ""
+    # "end": contact ends the trial (collision); "block": no collision check, the obstacle stops the base
+    contact: str = "end"
+    start_timer_radius: float | None = None  # movement-start timer radius (m); None: the clock starts at t = 0
+    reconfigure_on_update: bool = False  # model each parameter update as ROS's dynamic_reconfigure callbacks
 
     def __post_init__(self) -> None:
         if not self.name or not isinstance(self.name, str):
@@ -70,9 +84,20 @@ class Protocol:
             raise EvalError(f"protocol {self.name!r}: trials must be an integer >= 1, got {self.trials!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise EvalError(f"protocol {self.name!r}: seed must be an integer, got {self.seed!r}")
+        if self.contact not in CONTACTS:
+            raise EvalError(f"protocol {self.name!r}: contact must be one of {CONTACTS}, got {self.contact!r}")
+        r = self.start_timer_radius
+        if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise EvalError(f"protocol {self.name!r}: start_timer_radius must be a positive number or None, got {r!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The protocol's fields; the fields added for the runner protocols are left out at their defaults, so the
+        records (and resumable run folders) of the other protocols stay as they were."""
+        data = dataclasses.asdict(self)
+        for name, default in _LATER_FIELDS.items():
+            if data[name] == default:
+                del data[name]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Protocol:
@@ -82,6 +107,8 @@ class Protocol:
             raise EvalError(f"protocol record has unknown fields {sorted(unknown)}; it was written by another version")
         return cls(**data)
 
+
+_LATER_FIELDS: dict[str, Any] = {"contact": "end", "start_timer_radius": None, "reconfigure_on_update": False}
 
 PROTOCOLS: dict[str, Protocol] = {
     p.name: p
@@ -100,6 +127,19 @@ PROTOCOLS: dict[str, Protocol] = {
             failure_penalty=0.0, trials=5,
             description="physical course (seed Sec. 5): five trials on a hand-built course, a failed trial "
                         "(stuck, collision) counts 200 s"),
+        Protocol(
+            "barn-timing", "barn:all", "barn-timing", time_limit=50.0, goal_radius=0.387, failure_penalty=0.0,
+            trials=1, contact="block", start_timer_radius=0.316,
+            description="BARN's timing runner: start/goal from the A* path (runner cell conversion, start y - 1 m, "
+                        "x clamped to [-3.9, -0.5]; goal y + 0.3 m), success within 0.387 m of the goal, the timer "
+                        "restarts whenever the robot is within 0.316 m of its start, 50 s cap (a failure counts "
+                        "50 s), no collision check (contact blocks)"),
+        Protocol(
+            "ros-jackal", "barn:all", "ros-jackal", time_limit=113.0, goal_radius=1.0, success_y=11.0,
+            failure_penalty=0.0, trials=1, policy_period=1.13, contact="block", reconfigure_on_update=True,
+            description="the APPLR code's BARN environment: start from the A* path (y - 1 m, not clamped), goal 5 m "
+                        "past the path end as a direction, success past y = 11 m, parameters set (as dynamic_"
+                        "reconfigure calls) once per 1.13 s step, 100 steps (113 s), no collision check"),
     )
 }
 
@@ -123,7 +163,10 @@ def list_protocols() -> str:
 def episode_config(protocol: Protocol) -> EpisodeConfig:
     return EpisodeConfig(time_limit=float(protocol.time_limit), goal_radius=float(protocol.goal_radius),
                          success_y=None if protocol.success_y is None else float(protocol.success_y),
-                         policy_period=float(protocol.policy_period))
+                         policy_period=float(protocol.policy_period), contact=protocol.contact,
+                         start_timer_radius=None if protocol.start_timer_radius is None
+                         else float(protocol.start_timer_radius),
+                         reconfigure_on_update=bool(protocol.reconfigure_on_update))
 
 
 def worlds_for(protocol: Protocol, spec: str | None = None) -> str:
@@ -135,10 +178,32 @@ def worlds_for(protocol: Protocol, spec: str | None = None) -> str:
         return spec
     body, at, mode = spec.partition("@")
     mode = mode.strip().lower()
+    if protocol.start_goal in RUNNER_START_GOALS:  # loaded as @challenge, then moved by `apply_start_goal`
+        if at and mode not in ("", "challenge"):
+            raise EvalError(f"world spec {spec!r} asks for the @{mode} start/goal but protocol {protocol.name!r} "
+                            f"computes its own ({protocol.start_goal}); drop the @ suffix")
+        return body.strip()
     if at and mode != protocol.start_goal:
         raise EvalError(f"world spec {spec!r} asks for the @{mode} start/goal but protocol {protocol.name!r} uses "
                         f"@{protocol.start_goal}; drop the @ suffix or choose a protocol with that start/goal")
     return f"{body.strip()}@{protocol.start_goal}" if protocol.start_goal != "challenge" else body.strip()
+
+
+def apply_start_goal(worlds: list, protocol: Protocol) -> list:
+    """The resolved worlds with the protocol's start/goal: the runner protocols move BARN-format worlds to their
+    runner's start and goal (`appl.world.barn.protocol_start_goal`); other worlds are an error for them."""
+    if protocol.start_goal not in RUNNER_START_GOALS:
+        return worlds
+    from appl.world.barn import protocol_start_goal
+    from appl.world.world import WorldError
+
+    out = []
+    for w in worlds:
+        try:
+            out.append(protocol_start_goal(w, protocol.start_goal))
+        except WorldError as exc:
+            raise EvalError(f"protocol {protocol.name!r}: {exc}") from None
+    return out
 
 
 def trial_time(row: dict[str, Any], protocol: Protocol) -> float:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from appl.eval.policyspec import PolicySpec, build_policy
-from appl.eval.protocols import EvalError, Protocol, episode_config
+from appl.eval.protocols import EvalError, Protocol, apply_start_goal, episode_config
 from appl.eval.runner import SEED_RULE, load_config, read_rows, write_parquet
 from appl.eval.stats import (
     default_baseline,
@@ -145,6 +145,7 @@ def _gallery(cfg: dict[str, Any], rows: list[dict[str, Any]], summary: dict[str,
     if [w.name for w in worlds] != cfg["worlds"]:
         return [], ["gallery skipped: the world spec now resolves to other worlds than the run used"]
     protocol = Protocol.from_dict(cfg["protocol"])
+    worlds = apply_start_goal(worlds, protocol)
     ecfg = episode_config(protocol)
     specs = {p["name"]: PolicySpec.from_dict(p) for p in cfg["policies"]}
     items, notes = [], []

@@ -37,9 +37,11 @@ from typing import Any, Literal
 from appl.eval.policyspec import PolicySpec, build_policy
 from appl.eval.protocols import (
     OUTCOMES,
+    RUNNER_START_GOALS,
     EvalError,
     Protocol,
     RunMismatchError,
+    apply_start_goal,
     barn_score,
     episode_config,
     get_protocol,
@@ -52,6 +54,11 @@ COLUMNS = ("policy", "world", "world_index", "trial", "seed", "outcome", "time",
            "recoveries", "score", "wall_time")
 INT_COLUMNS = frozenset({"world_index", "trial", "seed", "recoveries"})
 FLOAT_COLUMNS = frozenset({"time", "trial_time", "path_length", "score", "wall_time"})
+# The runner protocols (barn-timing, ros-jackal) add these: the simulated time at which the movement-start timer
+# last restarted and at the end, the seconds of in-place rotation and of blocked contact, and the start trace
+# ("t,x,y;..." at 10 Hz while within twice the timer radius of the start), enough to recompute the timer.
+EXTRA_COLUMNS = ("move_start", "sim_end", "rotating", "contact_s", "start_trace")
+EXTRA_FLOAT_COLUMNS = frozenset({"move_start", "sim_end", "rotating", "contact_s"})
 SEED_RULE = ("seed = int.from_bytes(blake2b(f'{protocol.seed}|{world name}|{trial}', digest_size=8).digest(), "
              "'little') % 2**32; independent of the policy (common random numbers) and of the process")
 FORMAT = 1
@@ -69,9 +76,15 @@ def trial_seed(base_seed: int, world_name: str, trial: int) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- rows.csv
+def columns_for(protocol: Protocol) -> tuple[str, ...]:
+    """rows.csv columns: COLUMNS, plus EXTRA_COLUMNS for the runner protocols."""
+    return COLUMNS + (EXTRA_COLUMNS if protocol.start_goal in RUNNER_START_GOALS else ())
+
+
 def format_row(row: dict[str, Any]) -> str:
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([row[c] for c in COLUMNS])
+    cols = COLUMNS + tuple(c for c in EXTRA_COLUMNS if c in row)
+    csv.writer(buf, lineterminator="\n").writerow([row[c] for c in cols])
     return buf.getvalue()
 
 
@@ -117,12 +130,12 @@ def read_rows(path: str | Path) -> RowsFile:
                             "(the trial reruns on resume) or rerun with --no-resume")
         rec = dict(zip(header, fields))
         row: dict[str, Any] = {}
-        for c in COLUMNS:
+        for c in COLUMNS + tuple(c for c in EXTRA_COLUMNS if c in rec):
             v = rec[c]
             try:
                 if c in INT_COLUMNS:
                     row[c] = int(v)
-                elif c in FLOAT_COLUMNS:
+                elif c in FLOAT_COLUMNS or c in EXTRA_FLOAT_COLUMNS:
                     row[c] = float(v)
                     if not math.isfinite(row[c]):
                         raise ValueError
@@ -174,7 +187,7 @@ def _state(ctx: EvalContext) -> dict[str, Any]:
     if _CACHE["key"] != ctx.key:
         from appl.world.registry import resolve_worlds
 
-        worlds = resolve_worlds(ctx.worlds_spec, barn_root=ctx.barn_root)
+        worlds = apply_start_goal(resolve_worlds(ctx.worlds_spec, barn_root=ctx.barn_root), ctx.protocol)
         names = tuple(w.name for w in worlds)
         if names != ctx.world_names:
             raise TaskError(f"world spec {ctx.worlds_spec!r} resolved to different worlds in this process "
@@ -213,6 +226,11 @@ def execute_task(ctx: EvalContext, task: Task) -> dict[str, Any]:
            "recoveries": int(res.n_recoveries), "score": round(barn_score(res.success, t, st["ot"][wi]), 6),
            "wall_time": round(float(res.wall_time), 4)}
     row["trial_time"] = round(trial_time(row, ctx.protocol), 6)
+    if ctx.protocol.start_goal in RUNNER_START_GOALS:
+        st = res.stats
+        row.update(move_start=round(st.timer_start, 4), sim_end=round(st.sim_end, 4), rotating=round(st.rotating, 3),
+                   contact_s=round(st.contact, 3),
+                   start_trace=";".join(f"{t:g},{x:g},{y:g}" for t, x, y in st.start_trace))
     return row
 
 
@@ -434,7 +452,7 @@ def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_sp
     if trials is not None and (isinstance(trials, bool) or not isinstance(trials, int) or trials < 1):
         raise EvalError(f"trials must be an integer >= 1, got {trials!r}")
     proto = dataclasses.replace(proto, worlds=_worlds_for(proto, worlds_spec), trials=trials or proto.trials)
-    worlds = resolve_worlds(proto.worlds, barn_root=barn_root)
+    worlds = apply_start_goal(resolve_worlds(proto.worlds, barn_root=barn_root), proto)
     if not worlds:
         raise EvalError(f"world spec {proto.worlds!r} gives no worlds")
     for w in worlds:
@@ -442,7 +460,7 @@ def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_sp
         if mode is not None and mode != proto.start_goal:
             raise EvalError(f"world {w.name} uses the {mode} start/goal but protocol {proto.name!r} uses "
                             f"{proto.start_goal}; drop the @ suffix of the world spec")
-        if proto.success_y is not None and mode != "applr":
+        if proto.success_y is not None and mode not in ("applr", "ros-jackal"):
             raise EvalError(f"protocol {proto.name!r} ends a trial at y >= {proto.success_y} (the APPLR finish line "
                             f"of BARN-style worlds), which does not fit world {w.name}; use barn:/gen: worlds or a "
                             "protocol with success_y=None (e.g. physical-course)")
@@ -495,7 +513,7 @@ def evaluate(policies: Sequence[PolicySpec], protocol: Protocol | str, worlds_sp
                 done.add((row["policy"], wi, t))
         else:
             write_json_atomic(cfg_path, config)
-            write_text_atomic(rows_path, ",".join(COLUMNS) + "\n")
+            write_text_atomic(rows_path, ",".join(columns_for(proto)) + "\n")
             for stale in ("summary.json", "rows.parquet", "report.md"):
                 (out / stale).unlink(missing_ok=True)
 

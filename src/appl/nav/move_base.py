@@ -184,6 +184,13 @@ class NavigationStack:
         self.theta = vec
         return vec
 
+    def reconfigure_callbacks(self) -> None:
+        """What ROS runs for one round of dynamic_reconfigure calls that set the current values again (the APPLR
+        code sets every parameter on every step): TrajectoryPlannerROS::reconfigureCB (`TrajectoryPlanner.reconfigure`:
+        clears reached_goal) and InflationLayer::reconfigureCB on both costmaps, which re-inflates only when the
+        radius or the scaling factor changed (`set_params` already re-inflates on a change), so nothing here."""
+        self.tp.reconfigure()
+
     # --------------------------------------------------------------------------------------- episode
     def reset(self) -> None:
         """A new goal: clear costmaps (APPL calls clear_costmaps on every reset) and the state machine."""

@@ -632,6 +632,13 @@ class TrajectoryPlanner:
         self._circ = float(np.max(np.hypot(self.footprint[:, 0], self.footprint[:, 1])))
         self._buf: tuple | None = None  # reused work arrays for the distance fields
 
+    def reconfigure(self) -> None:
+        """TrajectoryPlannerROS::reconfigureCB: TrajectoryPlanner::reconfigure copies every cfg value (the biases
+        re-scaled as `meter_scoring_effective` says, which this planner applies at scoring time), then the wrapper
+        clears `reached_goal_`. No other planner state (oscillation, stuck and escape flags, the plan, the goal
+        rotation) is touched. docs/ros_source_notes.md has the source lines."""
+        self.reached_goal = False
+
     def set_plan(self, plan: np.ndarray, goal_yaw: float) -> None:
         """setPlan: a new global plan; clears the goal latch (not the oscillation/escape flags)."""
         self.plan = plan

@@ -25,6 +25,11 @@ GRID_SHAPE = (30, 30)
 N_WORLDS = 300
 OT_SPEED = 2.0  # m/s, the BARN Challenge's optimal-time speed
 START_GOAL_MODES = ("challenge", "applr")
+# The runners' cell conversion (BARN's run.py and the APPLR code's BARN environment): 0.15 m below / 0.10 m below
+# the cell centres the world files place the cylinders at (X0, Y0 above).
+RUNNER_X0 = -4.575
+RUNNER_Y0 = 5.075
+PROTOCOL_START_GOALS = ("barn-timing", "ros-jackal")
 
 BARN_TEST_IDS: tuple[int, ...] = (
     0, 8, 17, 19, 27, 32, 41, 47, 48, 57, 64, 69, 76, 78, 88, 93, 100, 104, 112, 118, 123, 129, 133, 138, 144,
@@ -94,6 +99,54 @@ def world_from_grid(grid: np.ndarray, path: np.ndarray, name: str, start_goal: s
     full_meta = dict(meta or {})
     full_meta["start_goal"] = start_goal
     return World(name, circles, np.zeros((0, 4)), start, goal, reference_path=reference, meta=full_meta)
+
+
+def path_cells(world: World) -> np.ndarray:
+    """The (row, col) cells of a BARN-format world's A* path, recovered from its reference path (start and goal
+    removed); a WorldError for worlds not built from a BARN grid."""
+    ref = world.reference_path
+    if world.meta.get("source") not in ("barn", "generator") or ref is None or len(ref) < 3:
+        raise WorldError(f"world {world.name!r} is not a BARN-format world (no A* path of grid cells); the "
+                         "barn-timing and ros-jackal start/goal need barn: or gen: worlds")
+    xy = np.asarray(ref[1:-1], dtype=np.float64)
+    cells = np.column_stack([(xy[:, 0] - X0) / CELL, (xy[:, 1] - Y0) / CELL])
+    rounded = np.round(cells)
+    if np.abs(cells - rounded).max() > 1e-6:
+        raise WorldError(f"world {world.name!r}: its reference path is not on the BARN cell lattice")
+    return rounded.astype(np.int64)
+
+
+def runner_cell_xy(cell: np.ndarray) -> tuple[float, float]:
+    """A (row, col) cell in the runners' coordinates: x = -4.575 + 0.15 r, y = 5.075 + 0.15 c."""
+    return RUNNER_X0 + CELL * float(cell[0]), RUNNER_Y0 + CELL * float(cell[1])
+
+
+def protocol_start_goal(world: World, mode: str) -> World:
+    """The world with the start and goal of a benchmark runner, from its A* path cells:
+
+    * "barn-timing" (BARN's original benchmark runner): start = first cell in runner coordinates, y - 1 m, x
+      clamped to [-3.9, -0.5], yaw pi/2; goal = last cell, y + 0.3 m;
+    * "ros-jackal" (the APPLR code's BARN environment): start = first cell, y - 1 m, not clamped, yaw pi/2; goal =
+      last cell, y + 5 m (a direction for the planner: success is a finish line, see the protocol).
+
+    :param world: a world built from a BARN grid (barn:N, gen:N), with its challenge start/goal
+    :param mode: "barn-timing" or "ros-jackal"
+    """
+    if mode not in PROTOCOL_START_GOALS:
+        raise WorldError(f"unknown runner start/goal {mode!r}; use one of {', '.join(PROTOCOL_START_GOALS)}")
+    cells = path_cells(world)
+    sx, sy = runner_cell_xy(cells[0])
+    gx, gy = runner_cell_xy(cells[-1])
+    if mode == "barn-timing":
+        start = Pose2D(min(max(sx, -3.9), -0.5), sy - 1.0, math.pi / 2)
+        goal = (gx, gy + 0.3)
+    else:
+        start = Pose2D(sx, sy - 1.0, math.pi / 2)
+        goal = (gx, gy + 5.0)
+    meta = dict(world.meta)
+    meta["start_goal"] = mode
+    ref = np.vstack([[start.x, start.y], np.asarray(world.reference_path)[1:-1], [goal[0], goal[1]]])
+    return World(world.name, world.circles, world.segments, start, goal, reference_path=ref, meta=meta)
 
 
 def find_barn_root(root: str | Path | None = None) -> Path:
