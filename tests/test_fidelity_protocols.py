@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from appl.episode.runner import EpisodeConfig, Simulation, run_episode
-from appl.eval.policyspec import parse_policy_arg
+from appl.eval import parse_policy_arg
 from appl.eval.protocols import PROTOCOLS, EvalError, Protocol, apply_start_goal, episode_config, get_protocol
 from appl.eval.runner import EXTRA_COLUMNS, evaluate, read_rows
 from appl.world.barn import load_barn_world, protocol_start_goal
