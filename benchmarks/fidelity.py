@@ -202,7 +202,8 @@ def print_side_by_side(results: dict[str, dict[str, dict]]) -> None:
             cells = []
             for lab in labels:
                 bb = results[lab][proto]["blocks"].get(b)
-                cells.append("-" if bb is None else f"{bb['success']:.2f} {bb['mean_time']:.1f} {bb['mean_success_time']:.1f}")
+                cells.append("-" if bb is None
+                             else f"{bb['success']:.2f} {bb['mean_time']:.1f} {bb['mean_success_time']:.1f}")
             print(f"  {'block ' + b + ' (succ, mean, succ t)':<30}" + "".join(f"{c:>22}" for c in cells))
 
 
