@@ -4,8 +4,8 @@ One control cycle (`TrajectoryPlanner.find_best_path`):
   MapGrid path and goal fields (4-connected BFS cell counts, C.4) from the transformed, pruned plan ->
   forward samples (vx in [vmin, vmax] x {straight, omega_min + j*d_omega, j < vtheta_samples - 1}) ->
   in-place rotations chosen by the heading-lookahead goal distance -> escape/backup when nothing is valid.
-Cost C = pdist * path_dist + gdist * goal_dist + occdist * max footprint cost (pdist, gdist x res with
-meter scoring). Rollouts ramp from the odometry velocity at the acceleration limits.
+Cost C = pdist * path_dist + gdist * goal_dist + occdist * max footprint cost (pdist, gdist x res only with
+`meter_scoring_effective`, off by default as on a running ROS robot). Rollouts ramp from the odometry velocity at the acceleration limits.
 
 Exact optimisations (the chosen command is unchanged):
   * a rollout stops as soon as occdist * (running max cost) exceeds the best valid cost, since the path and
@@ -49,9 +49,13 @@ class TrajectoryPlannerConfig:
     # The wrapper's init-time rotation cap for the goal rotation (max_rotational_vel unset -> 1.0); it is not
     # updated by dynamic_reconfigure (reference 2.8).
     max_rotational_vel: float = 1.0
-    # Reference 2.2: whether pdist/gdist are multiplied by the costmap resolution. The source leaves it formally
-    # indeterminate; True matches the intent of the Jackal's `meter_scoring: true`.
-    meter_scoring_effective: bool = True
+    # Whether pdist/gdist are multiplied by the costmap resolution on a running robot. ROS Noetic: the wrapper's
+    # initialize scales the biases it passes to the constructor, but the constructor never stores `meter_scoring_`,
+    # and the dynamic_reconfigure callback that runs at start-up (and on every update) resets the biases to the
+    # unscaled config values and scales them only `if (meter_scoring_)`, an uninitialised member. False: the
+    # unscaled biases, which is what Gazebo's default Jackal does at BARN's gaps (docs/ros_source_notes.md);
+    # True: the scaling the Jackal's `meter_scoring: true` intends.
+    meter_scoring_effective: bool = False
     exact_pruning: bool = True  # the exact optimisations above; False = plain loops (for tests)
     # Safety (named deviation): ROS lets the dynamic window start above a freshly lowered max_vel_x and descend
     # at acc_lim_x * sim_period per cycle (reference 2.4/7), so for a few cycles it commands more than the active
