@@ -196,8 +196,9 @@ def print_side_by_side(results: dict[str, dict[str, dict]]) -> None:
                 ("rotation_share_of_failures", "failures mostly rotation")]
         for k, name in keys:
             print(f"  {name:<30}" + "".join(f"{results[lab][proto][k]!s:>22}" for lab in labels))
-        print(f"  {'failure kinds':<30}" + "".join(f"{json.dumps(results[lab][proto]['failure_kinds']):>22}"
-                                                   for lab in labels))
+        kinds = [", ".join(f"{k} {v}" for k, v in sorted(results[lab][proto]["failure_kinds"].items())) or "-"
+                 for lab in labels]
+        print(f"  {'failure kinds':<30}" + "".join(f"{k:>22}" for k in kinds))
         for b in results[labels[0]][proto]["blocks"]:
             cells = []
             for lab in labels:
