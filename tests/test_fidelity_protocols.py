@@ -188,3 +188,36 @@ def test_evaluate_runner_protocol_rows(tmp_path: Path, name: str) -> None:
     with pytest.raises(EvalError, match="not a BARN-format world"):
         evaluate([parse_policy_arg("default")], name, worlds_spec="course:appld", workers=1,
                  out_dir=tmp_path / "bad2", progress=False)
+
+
+def _fidelity_script():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "fidelity.py"
+    spec = importlib.util.spec_from_file_location("fidelity_benchmark", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fidelity_script_settings_and_summary() -> None:
+    f = _fidelity_script()
+    changes = f._parse_set(["planner.meter_scoring_effective=True", "episode.contact=end", "jackal.motion_noise_v=0"])
+    cfg = f.episode_config_for("barn-timing", changes)
+    assert cfg.nav.planner.meter_scoring_effective is True and cfg.contact == "end"
+    assert cfg.jackal.motion_noise_v == 0 and cfg.start_timer_radius == 0.316
+    with pytest.raises(SystemExit, match="SECTION.FIELD=VALUE"):
+        f._parse_set(["meter_scoring=1"])
+    with pytest.raises(SystemExit, match="has no field"):
+        f.episode_config_for("ros-jackal", f._parse_set(["planner.nope=1"]))
+    assert f.failure_kind("timeout", 50.0, 30.0, 0.0, False) == "rotation"
+    assert f.failure_kind("timeout", 50.0, 10.0, 30.0, False) == "contact"
+    assert f.failure_kind("timeout", 50.0, 10.0, 0.0, True) == "aborted"
+    assert f.failure_kind("success", 20.0, 15.0, 0.0, False) == "success"
+    rows = [{"index": i, "outcome": "success" if i % 4 else "timeout", "kind": "success" if i % 4 else "rotation",
+             "time": 10.0 if i % 4 else 50.0, "trial_time": 10.0 if i % 4 else 50.0, "sim_end": 10.0,
+             "rotating": 1.0, "contact": 0.0} for i in range(100)]
+    s = f.summarize(rows, "barn-timing")
+    assert s["success"] == 0.75 and s["mean_time"] == 20.0 and s["mean_success_time"] == 10.0
+    assert s["rotation_share_of_failures"] == 1.0 and s["failure_kinds"] == {"rotation": 25}
+    assert list(s["blocks"]) == ["0-49", "50-99"] and s["blocks"]["0-49"]["success"] == 0.74
