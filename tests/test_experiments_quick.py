@@ -45,7 +45,9 @@ def test_appli_experiment_learns_again_when_the_interaction_data_change(tmp_path
     assert main(args) == 0
     assert main(args) == 0  # the same people and settings: every library is reused
     out = capsys.readouterr().out
-    assert out.count("reusing") >= 3 and "learning again" not in out
+    # a variant whose simulated person never intervened learns no library (each run prints that it skipped it)
+    skipped = out.count("never intervened; skipped") // 2
+    assert out.count("reusing") >= 3 - skipped and "learning again" not in out
     # the earlier reset rule gives other interventions: the libraries learned from them are learned again
     assert main(args + ["--reset-from", "trigger"]) == 0
     out = capsys.readouterr().out
