@@ -4,8 +4,9 @@ One control cycle (`TrajectoryPlanner.find_best_path`):
   MapGrid path and goal fields (4-connected BFS cell counts, C.4) from the transformed, pruned plan ->
   forward samples (vx in [vmin, vmax] x {straight, omega_min + j*d_omega, j < vtheta_samples - 1}) ->
   in-place rotations chosen by the heading-lookahead goal distance -> escape/backup when nothing is valid.
-Cost C = pdist * path_dist + gdist * goal_dist + occdist * max footprint cost (pdist, gdist x res with
-meter scoring). Rollouts ramp from the odometry velocity at the acceleration limits.
+Cost C = pdist * path_dist + gdist * goal_dist + occdist * max footprint cost (pdist, gdist x res only
+with `meter_scoring_effective`; the source leaves it undefined on a running robot, docs/ros_source_notes.md). Rollouts ramp from the odometry
+velocity at the acceleration limits.
 
 Exact optimisations (the chosen command is unchanged):
   * a rollout stops as soon as occdist * (running max cost) exceeds the best valid cost, since the path and
@@ -49,8 +50,12 @@ class TrajectoryPlannerConfig:
     # The wrapper's init-time rotation cap for the goal rotation (max_rotational_vel unset -> 1.0); it is not
     # updated by dynamic_reconfigure (reference 2.8).
     max_rotational_vel: float = 1.0
-    # Reference 2.2: whether pdist/gdist are multiplied by the costmap resolution. The source leaves it formally
-    # indeterminate; True matches the intent of the Jackal's `meter_scoring: true`.
+    # Whether pdist/gdist are multiplied by the costmap resolution on a running robot. ROS Noetic: the wrapper's
+    # initialize scales the biases it passes to the constructor, but the constructor never stores `meter_scoring_`,
+    # and the dynamic_reconfigure callback that runs at start-up (and on every update) resets the biases to the
+    # unscaled config values and scales them only `if (meter_scoring_)`, an uninitialised member
+    # (docs/ros_source_notes.md). True: the scaling the Jackal's `meter_scoring: true` intends; False: the unscaled
+    # biases, which fit Gazebo's default Jackal at BARN's gaps better (docs/deviations.md).
     meter_scoring_effective: bool = True
     exact_pruning: bool = True  # the exact optimisations above; False = plain loops (for tests)
     # Safety (named deviation): ROS lets the dynamic window start above a freshly lowered max_vel_x and descend
@@ -631,6 +636,13 @@ class TrajectoryPlanner:
         self.last_goal_field: np.ndarray | None = None
         self._circ = float(np.max(np.hypot(self.footprint[:, 0], self.footprint[:, 1])))
         self._buf: tuple | None = None  # reused work arrays for the distance fields
+
+    def reconfigure(self) -> None:
+        """TrajectoryPlannerROS::reconfigureCB: TrajectoryPlanner::reconfigure copies every cfg value (the biases
+        re-scaled as `meter_scoring_effective` says, which this planner applies at scoring time), then the wrapper
+        clears `reached_goal_`. No other planner state (oscillation, stuck and escape flags, the plan, the goal
+        rotation) is touched. docs/ros_source_notes.md has the source lines."""
+        self.reached_goal = False
 
     def set_plan(self, plan: np.ndarray, goal_yaw: float) -> None:
         """setPlan: a new global plan; clears the goal latch (not the oscillation/escape flags)."""
