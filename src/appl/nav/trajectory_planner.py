@@ -5,8 +5,8 @@ One control cycle (`TrajectoryPlanner.find_best_path`):
   forward samples (vx in [vmin, vmax] x {straight, omega_min + j*d_omega, j < vtheta_samples - 1}) ->
   in-place rotations chosen by the heading-lookahead goal distance -> escape/backup when nothing is valid.
 Cost C = pdist * path_dist + gdist * goal_dist + occdist * max footprint cost (pdist, gdist x res only
-with `meter_scoring_effective`; the source leaves it undefined on a running robot, docs/ros_source_notes.md). Rollouts ramp from the odometry
-velocity at the acceleration limits.
+with `meter_scoring_effective`; the source leaves it undefined on a running robot, docs/ros_source_notes.md).
+Rollouts ramp from the odometry velocity at the acceleration limits.
 
 Exact optimisations (the chosen command is unchanged):
   * a rollout stops as soon as occdist * (running max cost) exceeds the best valid cost, since the path and

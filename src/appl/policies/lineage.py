@@ -41,11 +41,10 @@ def segments_digest(segments: Sequence[Any]) -> str:
 
 
 def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+    """sha256 of a policy file (the registry's digest, which identifies file-based policies)."""
+    from appl.policies.registry import file_digest
+
+    return file_digest(path)
 
 
 def data_record(segments: Sequence[Any], path: str | Path | None = None) -> dict:
