@@ -77,7 +77,7 @@ def test_the_journal_gives_back_what_a_killed_server_recorded(tmp_path):
     ds2 = InteractionDataset(tmp_path / "d")
     assert recover_journal(ds2) == [0]
     seg = ds2.segment(0)
-    assert seg.kind == "feedback" and len(seg) == 30 and seg.meta["recovered"] is True
+    assert seg.kind == "observation" and seg.meta["ui_feedback"] is True and len(seg) == 30 and seg.meta["recovered"]
     assert seg.feedback[7] == 1 and seg.meta["scores"] == [[0.3, 0.5]] and len(seg.plan(3)) == 2
     assert recover_journal(InteractionDataset(tmp_path / "d")) == []  # the journal is gone
 

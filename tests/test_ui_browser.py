@@ -109,13 +109,13 @@ def test_the_whole_loop_in_chromium(tmp_path, browser):
         iv = ds.segments("intervention")[0]
         assert iv.meta["type"] == "B" and iv.meta["rewind"] == 2.0 and len(iv) >= 20
         assert iv.meta["reset_t"] < iv.meta["t"] and np.all(np.diff(iv.t) > 0)
-        watched = ds.segments("observation") + ds.segments("feedback")
+        watched = ds.segments("observation")
         fb = np.concatenate([s.feedback for s in watched])
         assert (fb == 1).sum() == 1 and (fb == -1).sum() == 1, fb
-        scores = [s.meta.get("scores") for s in ds.segments("feedback") if s.meta.get("scores")]
+        scores = [s.meta.get("scores") for s in watched if s.meta.get("ui_feedback") and s.meta.get("scores")]
         assert scores and scores[0][0][1] == 0.7
         # the observation before the takeover ends where the robot was put back
-        first_obs = ds.segments("observation")[0]
+        first_obs = next(s for s in watched if not s.meta.get("before_takeover"))
         assert first_obs.t[-1] < iv.meta["reset_t"]
         # 3. learn: one cancelled run, then APPLD and APPLI to the end (tiny budgets: seconds, not minutes)
         page.select_option("#budget", "tiny")

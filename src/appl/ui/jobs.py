@@ -66,7 +66,7 @@ def _learn_appli(segs: dict, budget: dict | None, seed: int, log) -> tuple:
         cfg.classifier_epochs = budget["epochs"]
         cfg.classifier_max_factor = 1.0
     # watched without intervening: observations and feedback stretches, not those cut off at a takeover
-    watched = segs.get("observation", []) + [s for s in segs.get("feedback", []) if not s.meta.get("before_takeover")]
+    watched = [s for s in segs.get("observation", []) if not s.meta.get("before_takeover")]
     policy, info = learn_appli(segs["intervention"], cfg, log=log, observations=watched)
     return policy, {"contexts": len(segs["intervention"]), "seconds": round(float(info.get("seconds", 0.0)), 1)}
 
@@ -74,7 +74,7 @@ def _learn_appli(segs: dict, budget: dict | None, seed: int, log) -> tuple:
 #: the learn panel's table (name -> Learner)
 LEARNERS: dict[str, Learner] = {
     "appld": Learner("APPLD (demonstration)", ("demonstration",), _learn_appld),
-    "appli": Learner("APPLI (interventions)", ("intervention", "observation", "feedback"), _learn_appli),
+    "appli": Learner("APPLI (interventions)", ("intervention", "observation"), _learn_appli),
 }
 
 

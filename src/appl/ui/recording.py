@@ -20,8 +20,9 @@ JOURNAL = "journal"  # sub-folder of the dataset holding the recordings in progr
 class LiveRecording:
     """One segment in progress (kind as in the interaction format, meta of the segment).
 
-    kind: "demonstration", "intervention" or "observation" (an observation with any feedback is saved as
-    "feedback"). meta: the segment's meta. root: the dataset folder (its journal/ receives the chunks).
+    kind: "demonstration", "intervention" or "observation" (an observation with any feedback gets meta
+    ui_feedback: thumbs in its feedback field, slider scores in meta). meta: the segment's meta.
+    root: the dataset folder (its journal/ receives the chunks).
     flush_every: seconds of wall time between journal chunks."""
 
     def __init__(self, kind: str, meta: dict, root: Path, flush_every: float = 1.0):
@@ -94,7 +95,7 @@ class LiveRecording:
             if not seg.meta["scores"]:
                 del seg.meta["scores"]
         if seg.kind == "observation" and (np.any(seg.feedback != 0) or seg.meta.get("scores")):
-            seg.kind = "feedback"
+            seg.meta["ui_feedback"] = True  # thumbs in `feedback`, slider scores in meta; not APPLE's v2 rows
         return seg
 
     def close(self, ds: InteractionDataset, until_t: float | None = None, **meta) -> int | None:
@@ -110,11 +111,11 @@ class LiveRecording:
 
     def close_at_takeover(self, ds: InteractionDataset, reset_t: float) -> list[int]:
         """End a watched stretch at a takeover: the steps before the reset point as usual; the steps after it
-        (the problem building up, then rewound) only if the person gave feedback there, as a "feedback"
-        segment with meta before_takeover: true (APPLI leaves those out of its observations)."""
+        (the problem building up, then rewound) only if the person gave feedback there, as an observation
+        segment with meta ui_feedback and before_takeover: true (APPLI leaves those out of its observations)."""
         out = []
         tail = self.segment(from_t=reset_t)
-        if tail is not None and tail.kind == "feedback":
+        if tail is not None and tail.meta.get("ui_feedback"):
             tail.meta["before_takeover"] = True
             out.append(ds.append(tail))
         i = self.close(ds, until_t=reset_t)
@@ -151,7 +152,7 @@ def recover_journal(ds: InteractionDataset) -> list[int]:
                     if info.get("scores"):
                         seg.meta["scores"] = info["scores"]
                     if seg.kind == "observation" and (np.any(seg.feedback != 0) or info.get("scores")):
-                        seg.kind = "feedback"
+                        seg.meta["ui_feedback"] = True
                     out.append(ds.append(seg))
         except (OSError, ValueError, KeyError) as exc:
             print(f"appl ui: journal {head.name} could not be recovered ({exc}); left in {folder}")

@@ -1,8 +1,8 @@
 """The live session behind the browser interface: one simulation advanced in real time (x speed) by its own
 thread, driven by the policy or by a person, and everything recorded in the interaction format as it happens.
 
-Modes: "idle" (nothing runs), "auto" (the policy drives, the person watches: an "observation" segment, or
-"feedback" when thumbs or the slider were used), "drive" (the person drives from the start: a "demonstration"),
+Modes: "idle" (nothing runs), "auto" (the policy drives, the person watches: an "observation" segment, with
+meta ui_feedback when thumbs or the slider were used), "drive" (the person drives from the start: a "demonstration"),
 "takeover" (the person took over from the policy, seed Sec. 5: an "intervention" of type A or B; the robot is
 put back `rewind` seconds, standing still, to where the person says the problem began, and the watched stretch
 before that point is kept as observation). Every page that is connected sees and drives the same session.
