@@ -198,23 +198,29 @@ class ParamSpace:
         return self.validate(vec, "clip")
 
     # --- export ------------------------------------------------------------------------------------------
-    def to_ros_yaml(self, values: np.ndarray) -> str:
-        """A ROS parameter YAML for move_base (TrajectoryPlannerROS + both inflation layers)."""
-        vec = self.validate(values, "raise")
+    def ros_groups(self, vec: np.ndarray) -> dict[str, dict[str, float | int]]:
+        """A validated theta as ROS parameters: namespace (relative to move_base) -> {ROS name: value}, integers as
+        ints; max_vel_theta also sets min_vel_theta = -max_vel_theta, as APPL does."""
         groups: dict[str, dict[str, float | int]] = {}
         for p, v in zip(self.params, vec):
-            val: float | int = int(v) if p.integer else round(float(v), 6)
+            name = p.ros_name or p.name
+            val: float | int = int(v) if p.integer else float(v)
             for t in ROS_NAMESPACES[p.component]:
-                groups.setdefault(t, {})[p.ros_name or p.name] = val
-                if (p.ros_name or p.name) == "max_vel_theta":  # APPL also sets min_vel_theta = -max_vel_theta
+                groups.setdefault(t, {})[name] = val
+                if name == "max_vel_theta":
                     groups[t]["min_vel_theta"] = -val
+        return groups
+
+    def to_ros_yaml(self, values: np.ndarray) -> str:
+        """A ROS parameter YAML for move_base (TrajectoryPlannerROS + both inflation layers)."""
+        groups = self.ros_groups(self.validate(values, "raise"))
         lines = ["# move_base parameters written by appl", "move_base:"]
         for ns, kv in groups.items():
             parts = ns.split("/")
             for depth, part in enumerate(parts):
                 lines.append("  " * (depth + 1) + f"{part}:")
             for k, v in kv.items():
-                lines.append("  " * (len(parts) + 1) + f"{k}: {v}")
+                lines.append("  " * (len(parts) + 1) + f"{k}: {v if isinstance(v, int) else round(v, 6)}")
         return "\n".join(lines) + "\n"
 
 

@@ -82,16 +82,7 @@ def ros_changes(space: ParamSpace, theta: np.ndarray) -> dict[str, dict[str, flo
     """theta as dynamic_reconfigure updates: server namespace (relative to move_base) -> {ROS name: value}.
     Integer parameters are ints (dynamic_reconfigure would truncate a float); max_vel_theta also sets
     min_vel_theta = -max_vel_theta, as APPL does."""
-    vec = space.validate(theta, "clip")
-    out: dict[str, dict[str, float | int]] = {}
-    for p, v in zip(space.params, vec):
-        name = p.ros_name or p.name
-        val: float | int = int(round(v)) if p.integer else float(v)
-        for ns in ROS_NAMESPACES[p.component]:
-            out.setdefault(ns, {})[name] = val
-            if name == "max_vel_theta":
-                out[ns]["min_vel_theta"] = -float(val)
-    return out
+    return space.ros_groups(space.validate(theta, "clip"))
 
 
 def jackal_defaults(space: ParamSpace) -> np.ndarray:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from appl.episode.runner import EpisodeConfig, Simulation
-from appl.nav.params import Param, ParamSpace
+from appl.nav.params import ROS_NAMESPACES, ROUTES, Param, ParamSpace
 from appl.nav.trajectory_planner import TrajectoryPlannerConfig
 from appl.ros import require_rospy
 from appl.ros.reconfigure import BASE_LOCAL_PLANNER, INFLATION_PLUGIN, config_type
@@ -45,9 +45,9 @@ SERVED_SPACE = ParamSpace(
     ),
     name="ros-served",
 )
-PLANNER_NS = "TrajectoryPlannerROS"
-LOCAL_NS = "local_costmap/inflater_layer"
-GLOBAL_NS = "global_costmap/inflater_layer"
+PLANNER_NS = ROS_NAMESPACES["planner"][0]
+LOCAL_NS = ROS_NAMESPACES["local_inflation"][0]
+GLOBAL_NS = ROS_NAMESPACES["global_inflation"][0]
 
 
 @dataclass
@@ -134,7 +134,7 @@ class RosSim:
 
     def _cb(self, ns: str):
         modelled = {"planner": {(p.ros_name or p.name) for p in SERVED_SPACE.params if p.component == "planner"},
-                    "inflation": {"inflation_radius", "cost_scaling_factor"}}["planner" if ns == PLANNER_NS
+                    "inflation": set(ROUTES["inflation"])}["planner" if ns == PLANNER_NS
                                                                              else "inflation"]
         modelled = modelled | ({"min_vel_theta"} if ns == PLANNER_NS else set())  # the stack uses -max_vel_theta
 
