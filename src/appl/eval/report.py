@@ -11,13 +11,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from appl.eval.protocols import EvalError, Protocol, apply_start_goal, episode_config
 from appl.eval.runner import SEED_RULE, load_config, read_rows, write_parquet
 from appl.eval.stats import (
     default_baseline,
     per_world_difference,
+    policy_times,
     relative_improvement,
     summarize,
+    welch,
 )
 from appl.meta import write_json_atomic, write_text_atomic
 from appl.policies.registry import PolicySpec, build_policy
@@ -53,6 +57,19 @@ def _dedupe(rows: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], int]:
             seen.add(k)
             out.append(r)
     return out, len(rows) - len(out)
+
+
+def course_table(run_dir: str | Path, names: list[str]) -> tuple[dict[str, dict], dict[str, list[float]]]:
+    """The seed's course tables: per policy the mean and std of the trial times, the trial count and the Welch
+    p-value against "default"; also the trial times themselves, for further tests."""
+    times = policy_times(load_run(run_dir)[1])
+    table = {}
+    for n in names:
+        t = times[n]
+        _, p = welch(t, times["default"]) if n != "default" else (None, None)
+        table[n] = {"mean": float(np.mean(t)), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
+                    "trials": len(t), "p_vs_default": p}
+    return table, times
 
 
 def load_run(run_dir: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]], list[str]]:

@@ -34,9 +34,9 @@ import numpy as np
 from appl.datasets.interaction import InteractionDataset, Segment
 from appl.episode.runner import EpisodeConfig, run_episode
 from appl.eval.protocols import get_protocol
-from appl.eval.report import load_run, write_report
+from appl.eval.report import course_table, write_report
 from appl.eval.runner import evaluate_or_set_aside
-from appl.eval.stats import clean, policy_times, welch
+from appl.eval.stats import clean, welch
 from appl.humans.evaluator import EvaluatorTraits, SimulatedEvaluator
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.learners.apple import APPLEConfig, learn, load_library
@@ -301,14 +301,11 @@ def plot_choices(path: Path, runs: list[tuple[str, World, object, FeedbackPolicy
 
 # ------------------------------------------------------------------------------------------------ table
 def _table(run: Path, names: list[str]) -> dict:
-    times = policy_times(load_run(run)[1])
-    table = {}
-    for n in names:
-        t = times[n]
-        _, p = welch(t, times["default"]) if n != "default" else (None, None)
-        _, pa = welch(t, times["appli"]) if n.startswith("apple") and "appli" in times else (None, None)
-        table[n] = {"mean": float(np.mean(t)), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
-                    "trials": len(t), "p_vs_default": p, "p_vs_appli": pa}
+    """The course table, and for the APPLE rows the Welch p-value against APPLI."""
+    table, times = course_table(run, names)
+    for n, e in table.items():
+        _, e["p_vs_appli"] = welch(times[n], times["appli"]) if n.startswith("apple") and "appli" in times \
+            else (None, None)
     return table
 
 

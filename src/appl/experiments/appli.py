@@ -33,15 +33,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from appl.config import ConfigError
 from appl.datasets.interaction import InteractionDataset, Segment, sub_segment
 from appl.episode.runner import EpisodeConfig
 from appl.eval.protocols import get_protocol
-from appl.eval.report import load_run, write_report
+from appl.eval.report import course_table, write_report
 from appl.eval.runner import evaluate_or_set_aside
-from appl.eval.stats import clean, policy_times, welch
+from appl.eval.stats import clean
 from appl.humans.intervener import InterventionRules, SimulatedIntervener
 from appl.humans.record import record_drive
 from appl.humans.teleop import SimulatedTeleoperator
@@ -129,17 +127,6 @@ def _learn(label: str, segments: list[Segment], cfg: APPLIConfig, out: Path,
     policy.epsilon_u, policy.path_check = confidence
     policy.save(with_c)
     return with_c, without_c, info
-
-
-def _course_table(run: Path, names: list[str]) -> dict:
-    times = policy_times(load_run(run)[1])
-    table = {}
-    for n in names:
-        t = times[n]
-        _, p = welch(t, times["default"]) if n != "default" else (None, None)
-        table[n] = {"mean": float(np.mean(t)), "std": float(np.std(t, ddof=1)) if len(t) > 1 else 0.0,
-                    "trials": len(t), "p_vs_default": p}
-    return table
 
 
 def _barn_worlds(spec: str | None, quick: bool, barn_root) -> str:
@@ -270,7 +257,7 @@ def run_appli_experiment(out: Path, cfg: APPLIExperimentConfig | None = None, ba
         run = evaluate_or_set_aside(out / name, course_policies, protocol, worlds_spec=spec, trials=n_trials,
                                     workers=workers)
         reports[name] = write_report(run, baseline="default", gallery=0)
-        tables[name] = _course_table(run, names)
+        tables[name] = course_table(run, names)[0]
 
     # 4. the BARN study
     barn_result = None
