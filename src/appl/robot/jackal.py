@@ -32,11 +32,8 @@ class JackalConfig:
     # rotations drift by centimetres): an Ornstein-Uhlenbeck disturbance on the executed (v, w). Without it a
     # perfect base can sit forever in a spot where the TrajectoryPlanner's in-place rotation is free and every
     # forward rollout touches the inflation band (it then spins in place); in Gazebo the drift breaks that tie.
-    # Calibrated on the 300 BARN worlds (BARN Challenge protocol, Jackal defaults): with these values the default
-    # planner's timeout rate (8%) and mean traversal time of successes (33 s) match Gazebo's DWA (7-9%, 33-34 s);
-    # with 0.02 / 0.05 / 0.2 it times out in 19% of the worlds, spinning in such spots. That calibration used the
-    # scaled planner biases (TrajectoryPlannerConfig.meter_scoring_effective=True); docs/fidelity.md has what the
-    # unscaled default changes.
+    # Calibrated on the 300 BARN worlds with the scaled planner biases; the calibration, its measured effect and
+    # what the unscaled biases change are in docs/deviations.md and docs/fidelity.md.
     motion_noise_v: float = 0.04  # stationary std (m/s); 0 = perfect tracking
     motion_noise_w: float = 0.1  # stationary std (rad/s)
     motion_noise_tau: float = 0.4  # correlation time (s)
