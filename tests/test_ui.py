@@ -82,6 +82,24 @@ def test_the_journal_gives_back_what_a_killed_server_recorded(tmp_path):
     assert recover_journal(InteractionDataset(tmp_path / "d")) == []  # the journal is gone
 
 
+def test_the_journal_gives_back_apple_feedback_a_killed_server_recorded(tmp_path):
+    from appl.ui.recording import FeedbackRecording
+
+    ds = InteractionDataset(tmp_path / "d", laser={"beams": 720}, create=True)
+    rec = FeedbackRecording({"world": "w", "nav_bounds": [0, 0, 1, 1], "space": ["a", "b"], "library": [[0, 1], [1, 0]],
+                             "policy_period": 0.1}, ds.root, flush_every=0.0)
+    for k in range(10):
+        rec.add(*_row(k), theta=[k % 2, 1 - k % 2], arm=k % 2)
+    rec.signal(0.55, "discrete", 1.0)
+    rec.signal(0.75, "discrete", 0.0)
+    assert len(ds) == 0  # the server dies here
+    ds2 = InteractionDataset(tmp_path / "d")
+    assert recover_journal(ds2) == [0]
+    seg = ds2.segment(0)
+    assert seg.kind == "feedback" and seg.meta["feedback_type"] == "discrete" and seg.meta["recovered"]
+    assert seg.arm.tolist() == [k % 2 for k in range(10)] and seg.theta.shape == (10, 2)
+    assert seg.feedback_value.tolist() == [1.0, 0.0] and np.allclose(seg.feedback_t, [0.55, 0.75])
+
 def test_a_closed_recording_is_not_recovered_twice(tmp_path):
     ds = InteractionDataset(tmp_path / "d", laser={"beams": 720}, create=True)
     rec = LiveRecording("demonstration", {"nav_bounds": [0, 0, 1, 1]}, ds.root, flush_every=0.0)
@@ -192,7 +210,7 @@ def test_a_second_rewind_during_a_takeover_starts_the_intervention_again_further
     assert len(iv) == 15 and iv.meta["rewind"] == 4.0 and iv.meta["type"] == "B"
     assert ds.segments("observation")[0].t[-1] < s.takeover_reset_t
     left = {p.name.split("_")[0].split(".")[0] for p in (s.ds.root / "journal").iterdir()}
-    assert left == {s.watch.id}  # the closed and the discarded recordings left no journal
+    assert left == {s.watch.id, s.fbrec.id}  # only the open ones: closed and discarded ones left no journal
 
 
 def test_the_comparison_runs_both_policies_on_the_same_world_and_seed():
@@ -239,3 +257,69 @@ def test_the_learn_job_reports_progress_and_saves_a_policy_the_server_can_load(t
     n = progress[-1][1]
     assert n >= 1 and [p[0] for p in progress] == list(range(1, n + 1))
     assert load_policy(tmp_path / "p.pt").space.names
+
+
+def _library_policy_file(tmp_path):
+    from appl.nav.params import APPL_SPACE
+    from appl.policies.context import appld_mlp
+    from appl.policies.library import ParameterLibraryPolicy
+
+    lib = {1: APPL_SPACE.default, 2: APPL_SPACE.validate([1.5, 1.2, 8, 8, 0.1, 0.75, 1.0, 0.1], "clip")}
+    pol = ParameterLibraryPolicy("appld", lib, appld_mlp(718, 2), APPL_SPACE, window=1)
+    return pol.save(tmp_path / "lib.pt")
+
+
+def test_feedback_while_the_policy_drives_is_saved_as_apple_data_and_learned(tmp_path):
+    """Thumbs and the slider while a library policy drives give APPLE's feedback segments (decision steps with
+    theta and the library arm; signals 1 / 0 and (s + 1) / 2); the APPLE button learns a discrete policy."""
+    import queue
+
+    from appl.policies.feedback import FeedbackPolicy
+    from appl.policies.files import load_policy
+    from appl.ui.jobs import learn_job
+    from appl.ui.session import Session
+
+    s = Session("gen:seed=0", tmp_path / "ds.appldata", policy=str(_library_policy_file(tmp_path)), root=tmp_path)
+    s.handle({"type": "start", "mode": "auto"})
+    for steps, fb in [(80, 1), (40, -1), (40, 1), (40, None)]:
+        _steps(s, steps)
+        if fb is not None:
+            s.handle({"type": "feedback", "value": fb})
+    s.handle({"type": "score", "value": 0.4})
+    _steps(s, 20)
+    s.handle({"type": "stop"})
+    ds = InteractionDataset(s.ds.root)
+    fb = ds.segments("feedback")
+    assert [f.meta["feedback_type"] for f in fb] == ["discrete", "continuous"]
+    disc, cont = fb
+    assert len(disc) == 11 and np.allclose(np.diff(disc.t), 1.0)  # one row per decision step (1 s) of 11 s
+    assert np.all(disc.arm >= 0) and np.all(disc.arm < 2) and len(disc.meta["library"]) == 2
+    assert np.allclose(disc.theta, np.array(disc.meta["library"])[disc.arm])
+    assert disc.feedback_value.tolist() == [1.0, 0.0, 1.0] and np.allclose(disc.feedback_t, [4.0, 6.0, 8.0])
+    assert cont.feedback_value.tolist() == pytest.approx([0.7]) and len(ds.segments("observation")) == 1
+    q = queue.Queue()
+    learn_job(q, str(ds.root), "apple", "tiny", str(tmp_path / "apple.pt"))
+    msgs = [q.get() for _ in range(q.qsize())]
+    assert msgs[-1][0] == "done" and msgs[-1][1]["variant"] == "discrete", msgs[-3:]
+    pol = load_policy(tmp_path / "apple.pt")
+    assert isinstance(pol, FeedbackPolicy) and np.allclose(pol.library, disc.meta["library"])
+
+
+def test_apple_refuses_feedback_on_a_policy_that_never_changed_its_parameters(tmp_path):
+    import queue
+
+    from appl.ui.jobs import learn_job
+    from appl.ui.session import Session
+
+    s = Session("gen:seed=0", tmp_path / "ds.appldata", root=tmp_path)  # the default planner: one fixed set
+    s.handle({"type": "start", "mode": "auto"})
+    _steps(s, 80)
+    s.handle({"type": "feedback", "value": 1})
+    _steps(s, 20)
+    s.handle({"type": "stop"})
+    assert np.all(InteractionDataset(s.ds.root).segments("feedback")[0].arm == -1)
+    q = queue.Queue()
+    learn_job(q, str(s.ds.root), "apple", "tiny", str(tmp_path / "apple.pt"))
+    msgs = [q.get() for _ in range(q.qsize())]
+    assert msgs[-1][0] == "error" and "never changed" in msgs[-1][1], msgs[-1]
+    assert not (tmp_path / "apple.pt").exists()

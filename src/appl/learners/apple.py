@@ -50,7 +50,7 @@ class APPLEConfig:
 
     continuous: learn the continuous policy (Eq. 9) instead of the discrete one (Eq. 7-8).
     library: a policy file holding a parameter library (APPLD/APPLI "library", or an APPLE "feedback" file);
-        None = library_sets, else the library the data was collected with.
+        "data" = the library the feedback data was recorded with (its meta library); None = library_sets.
     library_sets: names of NAMED_SETS (the authors' APPLE library: default, curve, open, narrow_entrance,
         narrow_corridor) when no library file is given.
     credit_earliest, credit_latest: the credit window [t_e - earliest, t_e - latest] of a signal (seconds).
@@ -119,9 +119,10 @@ class APPLEConfig:
 
 
 # ------------------------------------------------------------------------------------------------ the library
-def load_library(cfg: APPLEConfig, space: ParamSpace | None = None) -> tuple[np.ndarray, list[str], ParamSpace,
-                                                                              dict | None]:
-    """(K x P sets, names, Theta, parent record) from cfg.library (a policy file) or cfg.library_sets."""
+def load_library(cfg: APPLEConfig, space: ParamSpace | None = None, data: Sequence[Segment] = ()
+                 ) -> tuple[np.ndarray, list[str], ParamSpace, dict | None]:
+    """(K x P sets, names, Theta, parent record) from cfg.library (a policy file, or "data": the library the
+    feedback segments `data` were recorded with) or cfg.library_sets."""
     if cfg.library is None:
         sp = space or APPL_SPACE
         if sp.dim != 8:
@@ -129,6 +130,21 @@ def load_library(cfg: APPLEConfig, space: ParamSpace | None = None) -> tuple[np.
                                "file (--library)")
         lib = np.array([sp.validate(NAMED_SETS[n], "clip") for n in cfg.library_sets])
         names, parent = list(cfg.library_sets), None
+    elif cfg.library == "data":
+        recorded = [s.meta.get("library") for s in data]
+        if not recorded or any(r is None for r in recorded):
+            raise LearnerError("library 'data': every feedback segment must carry the library it was recorded with "
+                               "(meta library); give a library file instead")
+        lib = np.asarray(recorded[-1], dtype=float)
+        if any(np.shape(r) != lib.shape or not np.allclose(r, lib, atol=1e-6) for r in recorded):
+            raise LearnerError("library 'data': the feedback segments were recorded with different libraries; "
+                               "learn from the segments of one library")
+        names = list(data[-1].meta.get("set_names") or [f"set{i}" for i in range(len(lib))])
+        sp = space or _data_space(data)
+        if lib.ndim != 2 or lib.shape[1] != sp.dim:
+            raise LearnerError(f"library 'data': the recorded library has shape {lib.shape}, Theta has {sp.dim} "
+                               "parameters")
+        parent = None
     else:
         from appl.policies.files import load_policy
 
@@ -138,17 +154,12 @@ def load_library(cfg: APPLEConfig, space: ParamSpace | None = None) -> tuple[np.
         except ParamError as exc:
             raise LearnerError(f"library: {exc}") from None
         sp = pol.space
-        raw = getattr(pol, "library", None)
+        raw = getattr(pol, "library_list", None)
         if raw is None:
             raise LearnerError(f"{path} holds a {type(pol).__name__} with no parameter library; give an APPLD, "
                                "APPLI or discrete APPLE policy file")
-        if isinstance(raw, dict):
-            keys = sorted(raw)
-            lib = np.array([raw[k] for k in keys])
-            names = ["default" if k == 0 and getattr(pol, "variant", "") == "appli" else f"context{k}" for k in keys]
-        else:
-            lib = np.asarray(raw)
-            names = list(getattr(pol, "set_names", [])) or [f"set{i}" for i in range(len(lib))]
+        lib = np.asarray(raw)
+        names = list(getattr(pol, "set_names", [])) or [f"set{i}" for i in range(len(lib))]
         parent = parent_record(path)
     if space is not None and space.params != sp.params:
         raise LearnerError(f"the library's Theta {list(sp.names)} differs from the policy's {list(space.names)}; "
@@ -194,6 +205,11 @@ def check_data(data: Sequence[Segment], cfg: APPLEConfig, lib: np.ndarray | None
                 got = "none" if rec is None else f"{len(rec)} sets"
                 raise LearnerError(f"feedback segment {i} was collected with another library ({got}; this library "
                                    f"has {len(lib)} sets); give the library the data was collected with")
+    if cfg.continuous:
+        theta = np.vstack([s.theta for s in data])
+        if np.all(np.ptp(theta, axis=0) < 1e-9):
+            raise LearnerError("the parameter set never changed in the feedback data, so the critic cannot compare "
+                               "sets; collect with an exploring policy, or learn the discrete policy over a library")
     try:
         feedback_table(list(data), cfg.window())
     except DatasetError as exc:
@@ -236,7 +252,7 @@ def learn(data: Sequence[Segment], config: APPLEConfig | None = None, *, log: Ca
         lib, names, parent = None, [], None
         space = init.space if init is not None else _data_space(data)
     else:
-        lib, names, space, parent = load_library(cfg, init.space if init is not None else None)
+        lib, names, space, parent = load_library(cfg, init.space if init is not None else None, data)
     check_data(data, cfg, lib, space)
     if init is not None and init.variant != ("continuous" if cfg.continuous else "discrete"):
         raise LearnerError(f"cannot continue a {init.variant} policy as a "

@@ -51,10 +51,21 @@ class ParameterLibraryPolicy:
         self.meta = meta or {}
         self.name = name or variant
         self.contexts: list[int] = []  # the contexts chosen during the current episode
+        self.last_arm = -1  # the index of the last context in `library_list` (APPLE's arm)
+
+    @property
+    def library_list(self) -> list[np.ndarray]:
+        """The parameter sets in context order (APPLE's arms; the order learners.apple.load_library reads)."""
+        return [self.library[c] for c in sorted(self.library)]
+
+    @property
+    def set_names(self) -> list[str]:
+        return ["default" if c == 0 and self.variant == "appli" else f"context{c}" for c in sorted(self.library)]
 
     def reset(self) -> None:
         self.filter.reset()
         self.contexts = []
+        self.last_arm = -1
 
     def features(self, scan: np.ndarray) -> np.ndarray:
         return appld_features(scan) if self.variant == "appld" else appli_features(scan)
@@ -73,7 +84,11 @@ class ParameterLibraryPolicy:
             c = 0
         c = self.filter(c)
         self.contexts.append(c)
-        return self.library[c].copy() if c in self.library else self.space.default.copy()
+        if c not in self.library:
+            self.last_arm = -1
+            return self.space.default.copy()
+        self.last_arm = sorted(self.library).index(c)
+        return self.library[c].copy()
 
     # ---------------------------------------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:

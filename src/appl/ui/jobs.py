@@ -2,10 +2,9 @@
 policies on the same world, each in its own process (the live view keeps its core; cancel ends the process).
 
 The learn panel lists `LEARNERS`, a table of name -> `Learner` (which segments it reads and a function that
-learns from them). A learner added to the table appears in the page; APPLE (learning from evaluative feedback)
-plugs in this way once it exists. `BUDGETS` are the search and training budgets the page offers: "full" runs
-the learner's own defaults (the paper's), "quick" and "tiny" are smaller for trying the loop in minutes or
-seconds (the learned sets are then rougher).
+learns from them). A learner added to the table appears in the page. `BUDGETS` are the search and training
+budgets the page offers: "full" runs the learner's own defaults (the paper's), "quick" and "tiny" are smaller
+for trying the loop in minutes or seconds (the learned sets are then rougher).
 """
 
 from __future__ import annotations
@@ -18,6 +17,8 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+from appl.errors import ApplError
 
 #: budget name -> CMA-ES (popsize, maxiter) and classifier epochs; None = the learner's defaults
 BUDGETS: dict[str, dict | None] = {
@@ -71,10 +72,41 @@ def _learn_appli(segs: dict, budget: dict | None, seed: int, log) -> tuple:
     return policy, {"contexts": len(segs["intervention"]), "seconds": round(float(info.get("seconds", 0.0)), 1)}
 
 
+def apple_data(segments: list) -> tuple[list, bool]:
+    """The feedback segments APPLE learns from here, and whether discrete: those of the latest segment's feedback
+    type and, when the latest was recorded under a parameter library, the ones with that same library (the
+    discrete policy chooses among its sets); else the continuous policy over Theta."""
+    import numpy as np
+
+    last = segments[-1]
+    same = [s for s in segments if s.meta.get("feedback_type") == last.meta.get("feedback_type")
+            and s.meta.get("space") == last.meta.get("space")]
+    lib = last.meta.get("library")
+    if lib and np.all(last.arm >= 0):
+        return [s for s in same if s.meta.get("library") == lib and np.all(s.arm >= 0)], True
+    return same, False
+
+
+def _learn_apple(segs: dict, budget: dict | None, seed: int, log) -> tuple:
+    from appl.learners.apple import APPLEConfig, learn
+
+    data, discrete = apple_data(segs["feedback"])
+    cfg = APPLEConfig(continuous=not discrete, library="data" if discrete else None, seed=seed)
+    if budget is not None:
+        cfg.epochs = budget["epochs"]
+        cfg.actor_steps = 10 * budget["epochs"]
+    log(f"APPLE ({'discrete, over the library the robot drove with' if discrete else 'continuous'}): "
+        f"{len(data)} of {len(segs['feedback'])} feedback segments")
+    policy = learn(data, cfg, log=log)
+    return policy, {"variant": policy.variant, "signals": policy.meta["signals"],
+                    "seconds": round(float(policy.meta["seconds"]), 1)}
+
+
 #: the learn panel's table (name -> Learner)
 LEARNERS: dict[str, Learner] = {
     "appld": Learner("APPLD (demonstration)", ("demonstration",), _learn_appld),
     "appli": Learner("APPLI (interventions)", ("intervention", "observation"), _learn_appli),
+    "apple": Learner("APPLE (feedback)", ("feedback",), _learn_apple),
 }
 
 
@@ -117,6 +149,8 @@ def learn_job(out, dataset: str, learner: str, budget: str, policy_path: str, se
         policy, summary = spec.learn(segs, BUDGETS[budget], seed, log)
         policy.save(policy_path)
         out.put(("done", {"path": policy_path, "learner": learner, **summary}))
+    except ApplError as exc:  # data the learner refuses: its one-line message is the whole story
+        out.put(("error", f"{learner}: {exc}"))
     except Exception as exc:  # reported in the page as one line; the traceback goes to the server's log
         traceback.print_exc()
         out.put(("error", f"{learner}: {type(exc).__name__}: {exc}"))

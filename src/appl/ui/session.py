@@ -2,10 +2,11 @@
 thread, driven by the policy or by a person, and everything recorded in the interaction format as it happens.
 
 Modes: "idle" (nothing runs), "auto" (the policy drives, the person watches: an "observation" segment, with
-meta ui_feedback when thumbs or the slider were used), "drive" (the person drives from the start: a "demonstration"),
-"takeover" (the person took over from the policy, seed Sec. 5: an "intervention" of type A or B; the robot is
-put back `rewind` seconds, standing still, to where the person says the problem began, and the watched stretch
-before that point is kept as observation). Every page that is connected sees and drives the same session.
+meta ui_feedback when thumbs or the slider were used, and then APPLE's "feedback" segments too), "drive" (the
+person drives from the start: a "demonstration"), "takeover" (the person took over from the policy, seed
+Sec. 5: an "intervention" of type A or B; the robot is put back `rewind` seconds, standing still, to where the
+person says the problem began, and the watched stretch before that point is kept as observation). Every page
+that is connected sees and drives the same session.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from appl.errors import ApplError
 from appl.robot.laser import scan_points
 from appl.ui.jobs import BUDGETS, LEARNERS, Job, compare_job, learn_job, make_policy, next_policy_path
 from appl.ui.protocol import ProtocolError
-from appl.ui.recording import LiveRecording, recover_journal
+from appl.ui.recording import FeedbackRecording, LiveRecording, recover_journal
 from appl.world.registry import resolve_worlds
 
 HISTORY_SECONDS = 6.0  # how far back a takeover can rewind (the protocol allows 5 s)
@@ -73,6 +74,7 @@ class Session:
         self.mode = "idle"
         self.rec: LiveRecording | None = None  # demonstration / intervention in progress
         self.watch: LiveRecording | None = None  # observation in progress (kept open during a takeover)
+        self.fbrec: FeedbackRecording | None = None  # APPLE's decision steps and signals while the policy drives
         self.message = f"recovered {len(self.recovered)} recording(s) of a killed session" if self.recovered else ""
         self.job: Job | None = None
         self.job_version = 0
@@ -129,11 +131,28 @@ class Session:
             self.mode = mode
             self.last_outcome = None
             if mode == "auto":
-                self.watch = LiveRecording("observation", self._meta(), self.ds.root)
+                self._start_watch()
             else:
                 self.rec = LiveRecording("demonstration", {**self._meta(), "driver": "browser"}, self.ds.root)
             self.paused = False
             self._anchor()
+
+    def _start_watch(self) -> None:
+        meta = self._meta()
+        self.watch = LiveRecording("observation", meta, self.ds.root)
+        lib = getattr(self.policy, "library_list", None)
+        self.fbrec = FeedbackRecording({
+            **meta, "space": list(self.policy.space.names), "policy_period": self.cfg.policy_period,
+            "library": None if lib is None else [list(map(float, th)) for th in lib],
+            "set_names": list(getattr(self.policy, "set_names", [])) if lib is not None else None,
+            "driver": "browser"}, self.ds.root)
+
+    def _end_feedback(self, **meta) -> None:
+        if self.fbrec is not None:
+            saved = self.fbrec.close(self.ds, **meta)
+            if saved:
+                self.message = f"saved feedback segment(s) {', '.join(map(str, saved))}; " + self.message
+            self.fbrec = None
 
     def _anchor(self) -> None:
         self.wall_anchor, self.sim_anchor = time.monotonic(), self.sim.t
@@ -155,6 +174,7 @@ class Session:
                 if i is not None and not self.message.startswith("saved"):
                     self.message = f"saved {self.ds.index['segments'][i]['kind']} segment {i}"
             self.watch = None
+        self._end_feedback(outcome=outcome, time=t)
         self.mode = "idle"
 
     def stop(self) -> None:
@@ -174,8 +194,12 @@ class Session:
         sim = self.sim
         t0 = time.perf_counter()
         if self.mode == "auto" and sim.t + 1e-9 >= self.next_policy:
-            theta = sim.set_params(self.policy(sim.observe()))
+            obs = sim.observe()
+            theta = sim.set_params(self.policy(obs))
             self.next_policy += self.cfg.policy_period
+            if self.fbrec is not None:
+                self.fbrec.add(sim.t, obs.scan, obs.pose, obs.velocity, sim.cmd, self.world.goal, sim.nav.plan,
+                               theta=theta, arm=int(getattr(self.policy, "last_arm", -1)))
             if np.any(theta != self.thetas[-1][1:]):
                 self.thetas.append([sim.t, *map(float, theta)])
         scan = sim.sense().copy()
@@ -298,6 +322,7 @@ class Session:
         self.takeover_history = list(self.history)
         s = self.sim.robot.state
         self.takeover_state = [float(s.x), float(s.y), float(s.yaw)]
+        self._end_feedback(ended="takeover")  # what the policy did until now; the person drives from here
         self.mode = "takeover"
         self._reset_to(rewind)
         self.message = f"you drive (type {kind}); hand back with H"
@@ -338,7 +363,7 @@ class Session:
         i = rec.close(self.ds) if rec is not None else None
         if self.watch is not None:
             self.watch.close_at_takeover(self.ds, self.takeover_reset_t)
-        self.watch = LiveRecording("observation", self._meta(), self.ds.root)
+        self._start_watch()
         self.mode = "auto"
         self.next_policy = self.sim.t
         self.message = f"handed back; intervention saved as segment {i}" if i is not None else \
@@ -352,12 +377,16 @@ class Session:
             raise ProtocolError("feedback needs a running trial: press Watch first")
         self.pending_feedback = value
         self.feedback_count["up" if value > 0 else "down"] += 1
+        if self.mode == "auto" and self.fbrec is not None:
+            self.fbrec.signal(self.sim.t, "discrete", 1.0 if value > 0 else 0.0)
 
     def score(self, value: float) -> None:
         target = self.rec if self.mode in ("drive", "takeover") else self.watch
         if target is None:
             raise ProtocolError("the score slider needs a running trial: press Watch first")
         target.score(self.sim.t, value)
+        if self.mode == "auto" and self.fbrec is not None:
+            self.fbrec.signal(self.sim.t, "continuous", (value + 1.0) / 2.0)  # APPLE's scores are in [0, 1]
         self.feedback_count["scores"] += 1
         self.feedback_count["last_score"] = value
 
