@@ -86,7 +86,7 @@ def test_the_whole_loop_in_chromium(tmp_path, browser):
         wait_sim(page, 0.5)
         page.keyboard.press("2")
         wait_mode(page, "takeover")
-        assert "type B" in page.inner_text("#rec")
+        wait_for(page, "document.querySelector('#rec').textContent.includes('type B')", 5, "the takeover shown")
         hold(page, "w", 2.0)
         page.keyboard.press("h")
         wait_mode(page, "auto")
@@ -145,6 +145,26 @@ def test_the_whole_loop_in_chromium(tmp_path, browser):
         caps = page.locator("#compare figcaption").all_inner_texts()
         assert caps[0].startswith("old: default") and caps[1].startswith("new: appld-1.pt"), caps
         assert all(c.rstrip().endswith(" s") for c in caps)
+        # 5. APPLE: thumbs while the new (library) policy drives, then learn from them (tiny budget)
+        page.click("#watch")  # a new trial (the deployed run may still be going: wait for the clock to restart)
+        wait_for(page, "window.appl.S.frame.mode === 'auto' && window.appl.S.frame.t < 1.0", 10, "the new trial")
+        wait_sim(page, 4.0)
+        page.click("#up")
+        wait_sim(page, 1.5)
+        page.click("#down")
+        wait_sim(page, 1.0)
+        page.click("#stop")
+        wait_mode(page, "idle")
+        fbs = InteractionDataset(tmp_path / "ds.appldata").segments("feedback")
+        last = fbs[-1]
+        assert last.meta["feedback_type"] == "discrete" and last.meta["policy"] == "appld-1.pt", last.meta
+        assert last.feedback_value.tolist() == [1.0, 0.0] and np.all(last.arm >= 0) and last.theta.shape[1] == 8
+        page.click("#learn_apple")
+        wait_for(page, "/apple.*: (done|error)/.test(document.querySelector('#jobstate').textContent)", 240,
+                 "apple to finish")
+        state = page.inner_text("#jobstate")
+        assert "done" in state and "apple-" in state, state + page.inner_text("#joblog")
+        assert (tmp_path / "ds.appldata" / "policies" / "apple-1.pt").exists()
         st = view_fps
         print(f"\nUI FIGURES (course:appld, 1x, chromium headless): page draws {st['draw']:.0f} fps, receives "
               f"{st['data']:.0f} frames/s; input-to-motion latency median {median(lat):.0f} ms "
