@@ -54,9 +54,9 @@ class TrajectoryPlannerConfig:
     # initialize scales the biases it passes to the constructor, but the constructor never stores `meter_scoring_`,
     # and the dynamic_reconfigure callback that runs at start-up (and on every update) resets the biases to the
     # unscaled config values and scales them only `if (meter_scoring_)`, an uninitialised member
-    # (docs/ros_source_notes.md). True: the scaling the Jackal's `meter_scoring: true` intends; False: the unscaled
-    # biases, which fit Gazebo's default Jackal at BARN's gaps better (docs/deviations.md).
-    meter_scoring_effective: bool = True
+    # (docs/ros_source_notes.md). False (the member false): the unscaled biases, which reproduce Gazebo's default
+    # Jackal under both BARN protocols; True: the scaling the Jackal's `meter_scoring: true` intends (docs/fidelity.md).
+    meter_scoring_effective: bool = False
     exact_pruning: bool = True  # the exact optimisations above; False = plain loops (for tests)
     # Safety (named deviation): ROS lets the dynamic window start above a freshly lowered max_vel_x and descend
     # at acc_lim_x * sim_period per cycle (reference 2.4/7), so for a few cycles it commands more than the active
