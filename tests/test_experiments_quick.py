@@ -9,7 +9,7 @@ from appl.cli import main
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["appld", "appli"])
-def test_quick_experiment_writes_its_reports(name, tmp_path):
+def test_quick_experiment_writes_its_reports(name, tmp_path, capsys):
     assert main(["experiment", name, "--quick", "--workers", "1", "--out", str(tmp_path)]) == 0
     reports = list(tmp_path.rglob("report.md"))
     assert reports and all(r.stat().st_size > 500 for r in reports)
@@ -39,16 +39,17 @@ def test_quick_experiment_writes_its_reports(name, tmp_path):
         assert 0.0 <= meta["classifier"]["none_confidence"] <= 1.0 and meta["config"]["observations"] is True
         res = json.loads((tmp_path / "appli_experiment.json").read_text())
         assert res["intervention_rules"]["reset_from"] == "onset"
+        _appli_learns_again_only_when_the_interaction_data_change(tmp_path, capsys)
 
 
-@pytest.mark.slow
-def test_appli_experiment_learns_again_when_the_interaction_data_change(tmp_path, capsys):
+def _appli_learns_again_only_when_the_interaction_data_change(tmp_path, capsys) -> None:
+    """After a first run in tmp_path: a second run reuses every library, another reset rule learns them again."""
     args = ["experiment", "appli", "--quick", "--workers", "1", "--no-barn", "--out", str(tmp_path)]
-    assert main(args) == 0
+    capsys.readouterr()
     assert main(args) == 0  # the same people and settings: every library is reused
     out = capsys.readouterr().out
     # a variant whose simulated person never intervened learns no library (each run prints that it skipped it)
-    skipped = out.count("never intervened; skipped") // 2
+    skipped = out.count("never intervened; skipped")
     assert out.count("reusing") >= 3 - skipped and "learning again" not in out
     # the earlier reset rule gives other interventions: the libraries learned from them are learned again
     assert main(args + ["--reset-from", "trigger"]) == 0
