@@ -80,8 +80,8 @@ def main() -> int:
                 raise SystemExit(f"a process ended early; logs in {tmp}")
             s = (time.time() - t0, rss_mb(node.pid), rss_mb(sim.pid))
             samples.append(s)
-            print(f"t = {s[0]:6.0f} s  node RSS {s[1]:7.1f} MB  sim RSS {s[2]:7.1f} MB  (load {os.getloadavg()[0]:.1f})",
-                  flush=True)
+            load = os.getloadavg()[0]
+            print(f"t = {s[0]:6.0f} s  node RSS {s[1]:7.1f} MB  sim RSS {s[2]:7.1f} MB  (load {load:.1f})", flush=True)
     finally:
         stop(node)
         stop(sim, 30)

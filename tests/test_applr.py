@@ -95,6 +95,7 @@ def test_a_neural_policy_runs_through_the_evaluation_harness(tmp_path):
     assert (tmp_path / "one" / "gen_1_seed0.png").exists()
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray cluster at a time
 def test_distributed_rollouts_on_a_local_ray_cluster(tmp_path):
     ray = pytest.importorskip("ray")
     from appl.learners.applr import APPLRConfig, train_applr

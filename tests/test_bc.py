@@ -38,6 +38,7 @@ def test_cma_es_recovers_a_known_parameter_set():
     assert abs(theta[0] - target[0]) < 0.15
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray cluster at a time
 def test_ray_backend_gives_the_local_result():
     ray = pytest.importorskip("ray")
     seg = planner_demonstration(APPL_SPACE.validate({"max_vel_x": 1.0}, "raise"), seconds=3.0)

@@ -364,6 +364,7 @@ def test_corrupt_rows_csv(clean_run, tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@pytest.mark.xdist_group("ray")  # one local Ray cluster at a time
 def test_ray_rows_equal_local(clean_rows, tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)

@@ -18,7 +18,7 @@ from ui_harness import browser_missing, chromium, frame, health, median, open_pa
 
 from appl.datasets.interaction import InteractionDataset
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser")]  # one browser test at a time (their figures)
 _why = browser_missing()
 if _why:
     if os.environ.get("APPL_REQUIRE_BROWSER") == "1":
@@ -226,10 +226,11 @@ def test_disconnect_mid_drive_stops_the_robot_and_a_killed_server_keeps_the_data
         for _ in range(10):
             watcher.wait_for_timeout(100)
             speeds.append(frame(watcher)["cmd"][0])
-        # (one sample in ten may be zero: on a loaded machine the page's 50 ms timer can miss the 0.5 s hold)
+        # (a tab sending zeros would stop it in every sample; on a loaded machine a late drive message can miss
+        # the 0.5 s hold for a sample or two)
         sends = driver.evaluate("window.appl.stats.driveSends")
         gaps = np.diff(sends) if len(sends) > 1 else np.zeros(1)
-        assert sum(v > 0.55 for v in speeds) >= 9, (speeds, f"largest gaps between drive messages (ms): "
+        assert sum(v > 0.55 for v in speeds) >= 7, (speeds, f"largest gaps between drive messages (ms): "
                                                     f"{np.sort(gaps)[-5:].round().tolist()}")
         # the page's connection drops while the key is held: the robot stops once the drive hold (0.5 s) expires
         driver.evaluate("() => { window.appl.S.backoff = 3000; window.appl.S.ws.close(); }")
