@@ -372,7 +372,7 @@ def _fit_actor(actor: Actor, critic: torch.nn.Module, log_alpha: torch.Tensor, s
     for p in critic.parameters():
         p.requires_grad_(True)
     actor.eval()
-    return {"actor_predicted_feedback": f_mean, "actor_entropy": -logp_mean, "alpha": float(log_alpha.exp()),
+    return {"actor_predicted_feedback": f_mean, "actor_entropy": -logp_mean, "alpha": float(log_alpha.detach().exp()),
             "target_entropy": target}
 
 
