@@ -11,13 +11,18 @@ from appl.policies.files import load_policy, read_blob, space_from_dict
 from appl.policies.neural import NeuralPolicy
 
 
-def test_the_shipped_policy_written_before_components_loads_with_its_routes():
+def test_a_policy_file_written_before_components_loads_with_its_routes(tmp_path):
+    """The shipped policy's file with its space declared the old way (a ROS namespace per parameter, as files of
+    earlier versions hold it) loads, and each parameter gets its component."""
     from importlib import resources
 
-    path = resources.files("appl") / "data" / "applr.pt"
-    blob = torch.load(io.BytesIO(path.read_bytes()), weights_only=False)
-    assert "ros_namespace" in blob["space"]["params"][0]  # the old declaration
-    pol = load_policy(str(path), APPL_SPACE)
+    blob = torch.load(io.BytesIO((resources.files("appl") / "data" / "applr.pt").read_bytes()), weights_only=False)
+    old_ns = {"planner": "TrajectoryPlannerROS", "inflation": "inflater_layer"}
+    blob["space"]["params"] = [{**{k: v for k, v in p.items() if k != "component"},
+                                "ros_namespace": old_ns[p["component"]]} for p in blob["space"]["params"]]
+    assert all("component" not in p for p in blob["space"]["params"])
+    torch.save(blob, tmp_path / "old.pt")
+    pol = load_policy(str(tmp_path / "old.pt"), APPL_SPACE)
     assert isinstance(pol, NeuralPolicy) and pol.space.params == APPL_SPACE.params
     assert [p.component for p in pol.space.params][-1] == "inflation"
 
