@@ -95,3 +95,18 @@ def barn_dir(request: pytest.FixtureRequest) -> Iterator[Path]:
 
 def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
     return {str(p.relative_to(root)): (p.stat().st_mtime_ns, p.stat().st_size) for p in root.rglob("*")}
+
+
+def fake_barn(root: Path, index: int = 3, grid: np.ndarray | None = None, path: np.ndarray | None = None) -> Path:
+    """A BARN-format folder (grid_files/grid_N.npy, path_files/path_N.npy) holding world `index`: `grid`, by default
+    an empty 30x30 grid walled at rows 0 and 29, and `path`, by default straight along row 15."""
+    (root / "grid_files").mkdir(parents=True, exist_ok=True)
+    (root / "path_files").mkdir(parents=True, exist_ok=True)
+    if grid is None:
+        grid = np.zeros((30, 30), dtype=np.int64)
+        grid[0] = grid[29] = 1
+    if path is None:
+        path = np.array([[15, c] for c in range(30)], dtype=np.int64)
+    np.save(root / "grid_files" / f"grid_{index}.npy", grid)
+    np.save(root / "path_files" / f"path_{index}.npy", path)
+    return root

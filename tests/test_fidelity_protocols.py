@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fake_barn
 
 from appl.episode.runner import EpisodeConfig, Simulation, run_episode
 from appl.eval.protocols import PROTOCOLS, EvalError, Protocol, apply_start_goal, episode_config, get_protocol
@@ -17,22 +18,9 @@ from appl.world.barn import load_barn_world, protocol_start_goal
 from appl.world.world import Pose2D, World, WorldError
 
 
-def fixture_barn(root: Path, index: int = 3, path: np.ndarray | None = None) -> Path:
-    """A BARN-format folder (grid_files/grid_N.npy, path_files/path_N.npy) with an empty 30x30 grid."""
-    (root / "grid_files").mkdir(parents=True, exist_ok=True)
-    (root / "path_files").mkdir(parents=True, exist_ok=True)
-    grid = np.zeros((30, 30), dtype=np.int64)
-    grid[0] = grid[29] = 1
-    if path is None:
-        path = np.array([[15, c] for c in range(30)], dtype=np.int64)
-    np.save(root / "grid_files" / f"grid_{index}.npy", grid)
-    np.save(root / "path_files" / f"path_{index}.npy", path)
-    return root
-
-
 def test_runner_start_goal_conversion(tmp_path: Path) -> None:
     path = np.array([[1, 0], [2, 1], [3, 2]] + [[3, c] for c in range(3, 28)] + [[20, 29]], dtype=np.int64)
-    root = fixture_barn(tmp_path / "barn", path=path)
+    root = fake_barn(tmp_path / "barn", path=path)
     w = load_barn_world(3, root)
     t = protocol_start_goal(w, "barn-timing")
     # x = -4.575 + 0.15 * 1 = -4.425, clamped to -3.9; y = 5.075 + 0 - 1
@@ -152,7 +140,7 @@ def test_reconfigure_callbacks_reset_only_reached_goal() -> None:
 
 
 def test_ros_jackal_sets_parameters_once_per_step(tmp_path: Path) -> None:
-    root = fixture_barn(tmp_path / "barn")
+    root = fake_barn(tmp_path / "barn")
     proto = get_protocol("ros-jackal")
     w = apply_start_goal([load_barn_world(3, root)], proto)[0]
     res = run_episode(w, None, 0, episode_config(proto))
@@ -165,7 +153,7 @@ def test_ros_jackal_sets_parameters_once_per_step(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["barn-timing", "ros-jackal"])
 def test_evaluate_runner_protocol_rows(tmp_path: Path, name: str) -> None:
-    root = fixture_barn(tmp_path / "barn")
+    root = fake_barn(tmp_path / "barn")
     run = evaluate([parse_policy_arg("default")], name, worlds_spec="barn:3", workers=1, out_dir=tmp_path / "run",
                    barn_root=root, progress=False)
     header = next(csv.reader(open(run / "rows.csv")))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fake_barn
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -49,19 +50,6 @@ def barn_root(barn_dir: Path) -> Path:
 def has_circle(world: World, x: float, y: float, r: float = 0.075, tol: float = 1e-6) -> bool:
     c = world.circles
     return bool(np.any((np.abs(c[:, 0] - x) < tol) & (np.abs(c[:, 1] - y) < tol) & (np.abs(c[:, 2] - r) < tol)))
-
-
-def fake_barn(root: Path, index: int = 3, grid: np.ndarray | None = None, path: np.ndarray | None = None) -> Path:
-    (root / "grid_files").mkdir(parents=True, exist_ok=True)
-    (root / "path_files").mkdir(parents=True, exist_ok=True)
-    if grid is None:
-        grid = np.zeros((30, 30), dtype=np.int64)
-        grid[0] = grid[29] = 1
-    if path is None:
-        path = np.array([[15, c] for c in range(30)], dtype=np.int64)
-    np.save(root / "grid_files" / f"grid_{index}.npy", grid)
-    np.save(root / "path_files" / f"path_{index}.npy", path)
-    return root
 
 
 # ---------------------------------------------------------------- BARN
