@@ -27,6 +27,7 @@ from appl.episode.runner import EpisodeConfig, Simulation
 from appl.nav.params import ROS_NAMESPACES, ROUTES, Param, ParamSpace
 from appl.nav.trajectory_planner import TrajectoryPlannerConfig
 from appl.ros import require_rospy
+from appl.ros.node import Topics
 from appl.ros.reconfigure import BASE_LOCAL_PLANNER, INFLATION_PLUGIN, config_type
 from appl.world.world import World
 
@@ -51,14 +52,11 @@ GLOBAL_NS = ROS_NAMESPACES["global_inflation"][0]
 
 
 @dataclass
-class SimTopics:
-    scan: str = "/front/scan"
-    odom: str = "/odometry/filtered"
-    plan: str = "/move_base/NavfnROS/plan"
-    goal: str = "/move_base/current_goal"
+class SimTopics(Topics):
+    """The node's topics (the Jackal's), and the two the simulator also serves: the goal it takes and cmd_vel."""
+
     goal_in: str = "/move_base_simple/goal"
     cmd_vel: str = "/cmd_vel"
-    move_base: str = "/move_base"
 
 
 def _quat(yaw: float):
