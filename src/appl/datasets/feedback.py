@@ -20,6 +20,15 @@ import numpy as np
 from appl.datasets.interaction import DatasetError, Segment
 
 
+def decision_meta(policy, policy_period: float) -> dict:
+    """What a feedback segment's meta records of the policy that drove: Theta's names, the decision period, and
+    its parameter library with the sets' names when it has one (`library_list`, `set_names`; else None)."""
+    lib = getattr(policy, "library_list", None)
+    return {"space": list(policy.space.names), "policy_period": policy_period,
+            "library": None if lib is None else [list(map(float, th)) for th in lib],
+            "set_names": None if lib is None else list(getattr(policy, "set_names", []))}
+
+
 @dataclass(frozen=True)
 class CreditWindow:
     """The delay window of a feedback signal.

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from appl.datasets.feedback import decision_meta
 from appl.datasets.interaction import FEEDBACK_TYPES, Segment, SegmentRecorder
 from appl.episode.runner import EpisodeConfig, EpisodeResult, Simulation
 from appl.humans.teleop import HumanTraits, SimulatedTeleoperator
@@ -155,12 +156,10 @@ class SimulatedEvaluator:
         sim = Simulation(self.world, seed, cfg, policy.space)
         policy.reset()
         hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
-        library = getattr(policy, "library_list", None)
         rec = SegmentRecorder("feedback", {
             "world": self.world.name, "seed": seed, "nav_bounds": list(self.world.bounds),
             "policy": getattr(policy, "name", type(policy).__name__), "feedback_type": tr.feedback,
-            "space": list(policy.space.names), "policy_period": cfg.policy_period,
-            "library": None if library is None else [list(map(float, th)) for th in library],
+            **decision_meta(policy, cfg.policy_period),
             "evaluator": {**dataclasses.asdict(tr), "seed": self.seed}, **(meta or {})})
         seen: deque[tuple] = deque()
         pending: deque[tuple[float, float]] = deque()

@@ -162,11 +162,10 @@ class FeedbackRecording(LiveRecording):
         self.signals: dict[str, list] = {"discrete": [], "continuous": []}
         super().__init__("observation", meta, root, flush_every)  # rows as an observation; typed when saved
         self.kind = "feedback"
-        self._write_head()
 
     def _write_head(self) -> None:
         write_json_atomic(self.dir / f"{self.id}.json", {"kind": "feedback", "meta": self.meta,
-                                                         "signals": getattr(self, "signals", {})})
+                                                         "signals": self.signals})
 
     def signal(self, t: float, ftype: str, value: float) -> None:
         """A thumbs signal (ftype "discrete", value 1 good / 0 bad) or a score in [0, 1] ("continuous")."""

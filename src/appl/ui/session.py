@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from appl.datasets.feedback import decision_meta
 from appl.datasets.interaction import InteractionDataset
 from appl.episode.runner import EpisodeConfig, Simulation
 from appl.errors import ApplError
@@ -140,12 +141,8 @@ class Session:
     def _start_watch(self) -> None:
         meta = self._meta()
         self.watch = LiveRecording("observation", meta, self.ds.root)
-        lib = getattr(self.policy, "library_list", None)
-        self.fbrec = FeedbackRecording({
-            **meta, "space": list(self.policy.space.names), "policy_period": self.cfg.policy_period,
-            "library": None if lib is None else [list(map(float, th)) for th in lib],
-            "set_names": list(getattr(self.policy, "set_names", [])) if lib is not None else None,
-            "driver": "browser"}, self.ds.root)
+        self.fbrec = FeedbackRecording({**meta, **decision_meta(self.policy, self.cfg.policy_period),
+                                        "driver": "browser"}, self.ds.root)
 
     def _end_feedback(self, **meta) -> None:
         if self.fbrec is not None:
