@@ -61,12 +61,12 @@ def ui_server(folder: Path, world: str = "course:appld", extra: tuple = (), port
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}/"
     try:
-        deadline = time.monotonic() + 90
+        deadline = time.monotonic() + 240  # the first start after an install compiles the kernels
         while health(url) is None:
             if proc.poll() is not None:
                 raise RuntimeError(f"appl ui exited ({proc.returncode}): {(folder / f'server-{port}.log').read_text()}")
             if time.monotonic() > deadline:
-                raise RuntimeError("appl ui did not answer within 90 s")
+                raise RuntimeError("appl ui did not answer within 240 s")
             time.sleep(0.2)
         yield url, proc
     finally:

@@ -45,10 +45,14 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CliError(f"cannot serve on {args.host}:{args.port} ({exc.strerror}); pick another --port or --host") \
             from None
+    from appl.episode.runner import warm_up
     from appl.ui.server import serve
     from appl.ui.session import Session
 
     session = Session(args.world, args.out, args.policy, args.seed, args.barn, args.speed, args.time_limit)
+    # the first tick compiles the simulator's kernels after an install (tens of seconds): here, not on a click
+    print("appl ui: loading the simulator ...", flush=True)
+    warm_up(session.world, session.cfg, session.policy.space)
     if args.host not in LOOPBACK:
         print(f"WARNING: serving on {args.host}: anyone who can reach this address can drive the robot, start "
               "learning and write to the dataset; there is no authentication. Use the default 127.0.0.1 unless "

@@ -103,6 +103,19 @@ class EpisodeResult:
                 "aborted": self.aborted, "wall_time": round(self.wall_time, 4)}
 
 
+def warm_up(world: World, config: EpisodeConfig | None = None, space: ParamSpace = APPL_SPACE) -> float:
+    """Run one tick under a person's command and one under move_base on a throwaway simulation of `world`, so
+    every compiled kernel is loaded (or compiled, on the first run after install) before anyone waits on it.
+    Returns the seconds it took."""
+    t0 = time.perf_counter()
+    sim = Simulation(world, 0, config, space)
+    sim.observe()
+    sim.tick((0.0, 0.0))
+    sim.set_params(space.default)
+    sim.tick(None)
+    return time.perf_counter() - t0
+
+
 class Simulation:
     """One trial in progress: world -> laser -> navigation stack -> robot, advanced one controller tick at a time.
 
