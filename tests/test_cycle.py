@@ -134,7 +134,7 @@ def test_quick_cycle_experiment_runs_every_stage_and_resumes(tmp_path):
     from appl.experiments.cycle import quick_experiment_config, run_cycle_experiment
 
     cfg = quick_experiment_config()
-    cfg.barn_worlds = "gen:2"
+    cfg.barn_worlds = "gen:0-1"
     report = run_cycle_experiment(tmp_path / "x", cfg, workers=2)
     text = report.read_text()
     assert "## Table" in text and "Policy history" in text and "applr1" in text

@@ -32,6 +32,14 @@ def browser():
         yield b
 
 
+@pytest.fixture(autouse=True)
+def _close_pages(browser):
+    """Close each test's pages: an open page keeps rendering (and reconnecting) and takes CPU from what follows."""
+    yield
+    for context in browser.contexts:
+        context.close()
+
+
 def hold(page, key: str, seconds: float) -> None:
     page.keyboard.down(key)
     page.wait_for_timeout(int(seconds * 1000))

@@ -143,7 +143,7 @@ def quick_config(seed: int = 0) -> CycleConfig:
         appli=APPLIConfig(bc_space=CYCLE_THETA, cma=cma, classifier_epochs=10, lr=1e-3, confident_share=0.0,
                           translation_views=0),
         apple=APPLEConfig(epochs=10), apple_runs=2, apple_round_size=2, apple_budget=120.0,
-        train_worlds="gen:2@applr", compare_trials=1,
+        train_worlds="gen:0-1@applr", compare_trials=1,
         applr2=APPLR2Config(total_steps=30, learning_starts=15, critic_warmup=10, batch_size=16, checkpoint_every=10,
                             seed=seed),
         seed=seed)
@@ -386,7 +386,7 @@ def resolve_train_worlds(spec: str, barn_root) -> str:
         try:
             find_barn_root(barn_root)
         except WorldError:
-            return "gen:50@applr"
+            return "gen:0-49@applr"
     return spec
 
 
