@@ -95,3 +95,43 @@ def test_straight_motion_integrates_exactly():
         r.command(1.0, 0.0)
         r.step()
     assert r.state.x == pytest.approx(0.0, abs=1e-12) and r.state.y == pytest.approx(1.0)
+
+
+def _drive(cfg, v, w, steps=300):
+    r = Jackal(cfg, RobotState(0, 0, 0))
+    for _ in range(steps):
+        r.command(v, w)
+        r.step()
+    return r
+
+
+def test_skid_steer_base_follows_friction_not_a_perfect_command():
+    cfg = JackalConfig(base="skid-steer", motion_noise_v=0.0, motion_noise_w=0.0)
+    # straight: the command is reached, no sideways motion, but no faster than friction allows (mu g = 9.81 m/s^2
+    # against the controller's 20 m/s^2)
+    r = _drive(cfg, 2.0, 0.0, steps=10)
+    assert 0.9 < r.state.v < 1.0 and r.vy == 0.0 and r.state.w == 0.0
+    r = _drive(cfg, 2.0, 0.0)
+    assert r.state.v == pytest.approx(2.0, abs=1e-3) and r.state.y == pytest.approx(0.0, abs=1e-9)
+    # in place: jackal_control's wheel separation multiplier (1.5) makes the scrubbing body turn at the command
+    r = _drive(cfg, 0.0, 1.57)
+    assert r.state.w == pytest.approx(1.57, rel=0.03) and abs(r.state.v) < 1e-6
+    assert math.hypot(r.state.x, r.state.y) < 1e-6
+    lazy = _drive(JackalConfig(base="skid-steer", wheel_separation_multiplier=1.0, motion_noise_v=0.0,
+                               motion_noise_w=0.0), 0.0, 1.57)
+    assert lazy.state.w < 0.75 * 1.57  # without it the wheels' speed difference is too small to turn the body
+    # fast turns: the body slides outward (vy < 0 turning left) and its lateral acceleration stays within mu g
+    r = _drive(cfg, 2.0, 3.0)
+    assert r.vy < -0.1 and abs(r.state.v * r.state.w) <= 9.81 * 1.01
+    slow = _drive(cfg, 0.3, 0.5)
+    assert abs(slow.vy) < 0.02 and slow.state.w == pytest.approx(0.5, rel=0.05)  # slow turns barely slip
+    # stopping: friction brings the body to rest
+    for _ in range(100):
+        r.command(0.0, 0.0)
+        r.step()
+    assert abs(r.state.v) < 1e-3 and abs(r.state.w) < 1e-3 and abs(r.vy) < 1e-3
+
+
+def test_base_option_is_checked():
+    with pytest.raises(ValueError, match="base must be 'kinematic' or 'skid-steer'"):
+        JackalConfig(base="ackermann")

@@ -5,6 +5,12 @@ cmd_vel_timeout 0.25 s). The simulation step is 10 ms by default. The base follo
 optional first-order actuation lag (`lag_tau` seconds) and an optional pure delay (`delay` seconds) for users who
 want the sluggishness of a real base; both are 0 by default, as in the Gazebo diff-drive plugin's ideal tracking.
 Collision is the *unpadded* footprint (0.42 x 0.33 m) touching an obstacle.
+
+`base="skid-steer"` replaces the kinematic base with the rigid body Gazebo simulates: the controller's wheel
+speeds (wheel separation x 1.5, as jackal_control sets) are imposed on four wheels, and the chassis (the
+jackal_description mass and yaw inertia) moves under the Coulomb friction of their ground contacts (Gazebo's
+default friction coefficient 1: jackal.gazebo sets none). It slips in turns, drifts sideways at speed and
+accelerates no faster than friction allows (docs/fidelity.md, "the base at APPLR speeds").
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 
@@ -37,6 +44,19 @@ class JackalConfig:
     motion_noise_v: float = 0.04  # stationary std (m/s); 0 = perfect tracking
     motion_noise_w: float = 0.1  # stationary std (rad/s)
     motion_noise_tau: float = 0.4  # correlation time (s)
+    base: str = "kinematic"  # "kinematic": the body follows the limited command; "skid-steer": a friction model
+    # the skid-steer model's physical constants (jackal_description/urdf/jackal.urdf.xacro, jackal_control)
+    mass: float = 19.53  # kg: the chassis link with its fixed parts (17.62) and four 0.477 kg wheels
+    inertia_z: float = 0.57  # kg m^2 about the vertical axis, wheels included
+    wheelbase: float = 0.262  # m between the front and rear axles
+    track: float = 0.37559  # m between the left and right wheels
+    wheel_separation_multiplier: float = 1.5  # jackal_control's diff_drive_controller setting
+    friction: float = 1.0  # Coulomb coefficient of the wheel-ground contacts
+    slip_smoothing: float = 0.01  # m/s: slip speed below which friction grows linearly (numerical regularisation)
+
+    def __post_init__(self) -> None:
+        if self.base not in ("kinematic", "skid-steer"):
+            raise ValueError(f"JackalConfig.base must be 'kinematic' or 'skid-steer' (got {self.base!r})")
 
     @property
     def footprint(self) -> np.ndarray:
@@ -71,6 +91,7 @@ class Jackal:
         self._cmd = (0.0, 0.0)
         self._cmd_time = -1e9
         self._queue: deque[tuple[float, float, float]] = deque()
+        self.vy = 0.0  # lateral body velocity (m/s): the skid-steer base's sideways slip, 0 for the kinematic one
 
     def command(self, v: float, w: float) -> None:
         if not (math.isfinite(v) and math.isfinite(w)):
@@ -108,6 +129,21 @@ class Jackal:
             self._nw = decay * self._nw + kick * cfg.motion_noise_w * z[1]
         # a base at rest stays at rest: the disturbance fades in with the tracked motion
         moving = min(1.0, abs(self._v) / 0.1 + abs(self._w) / 0.3)
+        if cfg.base == "skid-steer":
+            # the disturbance acts on the wheel speeds the controller sets; friction decides the body's motion
+            half = 0.5 * cfg.wheel_separation_multiplier * cfg.track
+            vc, wc = self._v + moving * self._nv, self._w + moving * self._nw
+            s.v, self.vy, s.w = skid_steer_step(s.v, self.vy, s.w, vc - half * wc, vc + half * wc, dt, cfg.mass,
+                                                cfg.inertia_z, 0.5 * cfg.wheelbase, 0.5 * cfg.track,
+                                                cfg.friction * 9.81, cfg.slip_smoothing)
+            yaw_mid = s.yaw + 0.5 * s.w * dt
+            c, sn = math.cos(yaw_mid), math.sin(yaw_mid)
+            s.x += (s.v * c - self.vy * sn) * dt
+            s.y += (s.v * sn + self.vy * c) * dt
+            nyaw = s.yaw + s.w * dt
+            s.yaw = math.atan2(math.sin(nyaw), math.cos(nyaw))
+            self.t += dt
+            return
         s.v = min(max(self._v + moving * self._nv, -cfg.max_v), cfg.max_v)
         s.w = min(max(self._w + moving * self._nw, -cfg.max_w), cfg.max_w)
         # exact unicycle integration over the step (arc)
@@ -121,3 +157,51 @@ class Jackal:
             s.x += s.v * dt * math.cos(s.yaw)
             s.y += s.v * dt * math.sin(s.yaw)
         self.t += dt
+
+
+@nb.njit(cache=True, error_model="numpy")
+def skid_steer_step(vx: float, vy: float, w: float, u_left: float, u_right: float, dt: float, mass: float,
+                    inertia: float, half_base: float, half_track: float, mu_g: float, eps: float
+                    ) -> tuple[float, float, float]:
+    """One step of a rigid body on four wheels whose rims move at `u_left` / `u_right` (m/s) against the ground.
+
+    Body velocities (vx forward, vy left, w yaw rate) in, body velocities out. Each contact's Coulomb force
+    -mu N slip / sqrt(|slip|^2 + eps^2) is linearised at the current slip and applied implicitly (a 3x3 solve),
+    so the step is stable at any dt; four substeps follow the nonlinearity."""
+    n_sub = 4
+    h = dt / n_sub
+    normal = mu_g * mass / 4.0  # mu N per wheel: the weight shared equally
+    for _ in range(n_sub):
+        # M (v_new - v) = h (sum_i J_i^T f_i + coriolis), f_i = -c_i (J_i v_new - (u_i, 0))
+        a00 = mass
+        a11 = mass
+        a22 = inertia
+        a01 = 0.0
+        a02 = 0.0
+        a12 = 0.0
+        b0 = mass * vx + h * mass * w * vy
+        b1 = mass * vy - h * mass * w * vx
+        b2 = inertia * w
+        for k in range(4):
+            px = half_base if k < 2 else -half_base
+            py = half_track if k % 2 == 0 else -half_track  # even k: left wheels
+            u = u_left if k % 2 == 0 else u_right
+            sx = vx - w * py - u
+            sy = vy + w * px
+            c = normal / math.sqrt(sx * sx + sy * sy + eps * eps)
+            hc = h * c
+            # J = [[1, 0, -py], [0, 1, px]]; A += h c J^T J; b += h c J^T (u, 0)
+            a00 += hc
+            a11 += hc
+            a22 += hc * (py * py + px * px)
+            a02 += -hc * py
+            a12 += hc * px
+            b0 += hc * u
+            b2 += -hc * py * u
+        # the symmetric 3x3 system by Cramer's rule
+        det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02))
+        vx_n = (b0 * (a11 * a22 - a12 * a12) - a01 * (b1 * a22 - a12 * b2) + a02 * (b1 * a12 - a11 * b2)) / det
+        vy_n = (a00 * (b1 * a22 - a12 * b2) - b0 * (a01 * a22 - a12 * a02) + a02 * (a01 * b2 - b1 * a02)) / det
+        w_n = (a00 * (a11 * b2 - b1 * a12) - a01 * (a01 * b2 - b1 * a02) + b0 * (a01 * a12 - a11 * a02)) / det
+        vx, vy, w = vx_n, vy_n, w_n
+    return vx, vy, w
