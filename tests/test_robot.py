@@ -107,10 +107,10 @@ def _drive(cfg, v, w, steps=300):
 
 def test_skid_steer_base_follows_friction_not_a_perfect_command():
     cfg = JackalConfig(base="skid-steer", motion_noise_v=0.0, motion_noise_w=0.0)
-    # straight: the command is reached, no sideways motion, but no faster than friction allows (mu g = 9.81 m/s^2
+    # straight: the command is reached, no sideways motion, but no faster than friction allows (mu g = 4.9 m/s^2
     # against the controller's 20 m/s^2)
     r = _drive(cfg, 2.0, 0.0, steps=10)
-    assert 0.9 < r.state.v < 1.0 and r.vy == 0.0 and r.state.w == 0.0
+    assert 0.45 < r.state.v < 0.5 and r.vy == 0.0 and r.state.w == 0.0
     r = _drive(cfg, 2.0, 0.0)
     assert r.state.v == pytest.approx(2.0, abs=1e-3) and r.state.y == pytest.approx(0.0, abs=1e-9)
     # in place: jackal_control's wheel separation multiplier (1.5) makes the scrubbing body turn at the command
@@ -122,7 +122,7 @@ def test_skid_steer_base_follows_friction_not_a_perfect_command():
     assert lazy.state.w < 0.75 * 1.57  # without it the wheels' speed difference is too small to turn the body
     # fast turns: the body slides outward (vy < 0 turning left) and its lateral acceleration stays within mu g
     r = _drive(cfg, 2.0, 3.0)
-    assert r.vy < -0.1 and abs(r.state.v * r.state.w) <= 9.81 * 1.01
+    assert r.vy < -0.1 and abs(r.state.v * r.state.w) <= 0.5 * 9.81 * 1.01
     slow = _drive(cfg, 0.3, 0.5)
     assert abs(slow.vy) < 0.02 and slow.state.w == pytest.approx(0.5, rel=0.05)  # slow turns barely slip
     # stopping: friction brings the body to rest

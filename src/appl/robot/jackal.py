@@ -8,9 +8,9 @@ Collision is the *unpadded* footprint (0.42 x 0.33 m) touching an obstacle.
 
 `base="skid-steer"` replaces the kinematic base with the rigid body Gazebo simulates: the controller's wheel
 speeds (wheel separation x 1.5, as jackal_control sets) are imposed on four wheels, and the chassis (the
-jackal_description mass and yaw inertia) moves under the Coulomb friction of their ground contacts (Gazebo's
-default friction coefficient 1: jackal.gazebo sets none). It slips in turns, drifts sideways at speed and
-accelerates no faster than friction allows (docs/fidelity.md, "the base at APPLR speeds").
+jackal_description mass and yaw inertia) moves under the Coulomb friction of their ground contacts (the wheels'
+mu1 = mu2 = 0.5 of jackal.urdf.xacro; Gazebo takes the smaller of the two surfaces' coefficients). It slips in
+turns, drifts sideways at speed and accelerates no faster than friction allows (docs/fidelity.md, "the base at APPLR speeds").
 """
 
 from __future__ import annotations
@@ -46,12 +46,12 @@ class JackalConfig:
     motion_noise_tau: float = 0.4  # correlation time (s)
     base: str = "kinematic"  # "kinematic": the body follows the limited command; "skid-steer": a friction model
     # the skid-steer model's physical constants (jackal_description/urdf/jackal.urdf.xacro, jackal_control)
-    mass: float = 19.53  # kg: the chassis link with its fixed parts (17.62) and four 0.477 kg wheels
+    mass: float = 19.53  # kg: the chassis (16.523) with the front laser (17.62 lumped) and four 0.477 kg wheels
     inertia_z: float = 0.57  # kg m^2 about the vertical axis, wheels included
     wheelbase: float = 0.262  # m between the front and rear axles
     track: float = 0.37559  # m between the left and right wheels
     wheel_separation_multiplier: float = 1.5  # jackal_control's diff_drive_controller setting
-    friction: float = 1.0  # Coulomb coefficient of the wheel-ground contacts
+    friction: float = 0.5  # Coulomb coefficient of the wheel-ground contacts (the wheels' mu1 = mu2)
     slip_smoothing: float = 0.01  # m/s: slip speed below which friction grows linearly (numerical regularisation)
 
     def __post_init__(self) -> None:
