@@ -18,6 +18,13 @@ from appl.world.barn import N_WORLDS, find_barn_root, world_from_grid
 from appl.world.generator import generate_grid
 from appl.world.world import WorldError
 
+
+def pytest_collection_modifyitems(config, items):
+    """The `slow` tests first (otherwise in collection order): with `-n auto` the long ones start at once instead
+    of one of them running alone at the end while the other worker idles."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 #: distinct generated grids in a fixture; index N holds grid N mod this (300 distinct worlds take ~20 s to draw)
 FIXTURE_GRIDS = 8
 

@@ -10,7 +10,8 @@ Collision is the *unpadded* footprint (0.42 x 0.33 m) touching an obstacle.
 speeds (wheel separation x 1.5, as jackal_control sets) are imposed on four wheels, and the chassis (the
 jackal_description mass and yaw inertia) moves under the Coulomb friction of their ground contacts (the wheels'
 mu1 = mu2 = 0.5 of jackal.urdf.xacro; Gazebo takes the smaller of the two surfaces' coefficients). It slips in
-turns, drifts sideways at speed and accelerates no faster than friction allows (docs/fidelity.md, "the base at APPLR speeds").
+turns, drifts sideways at speed and accelerates no faster than friction allows (docs/fidelity.md, "the base at
+APPLR speeds").
 """
 
 from __future__ import annotations
@@ -77,7 +78,8 @@ class RobotState:
 
 
 class Jackal:
-    """Kinematic differential-drive base. `command(v, w, t)` sets cmd_vel; `step()` advances one physics step."""
+    """The differential-drive base (kinematic, or skid-steer with `JackalConfig.base`). `command(v, w)` sets
+    cmd_vel; `step()` advances one physics step."""
 
     def __init__(self, config: JackalConfig, state: RobotState, rng: np.random.Generator | None = None):
         self.cfg = config
