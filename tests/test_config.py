@@ -49,3 +49,20 @@ def test_experiment_set_flag_is_checked_before_any_work(tmp_path, capsys):
     assert main(["experiment", "applr", "--quick", "--policy", str(tmp_path / "none.pt"), "--out", str(out)]) == 2
     assert "not found" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_field_added_after_a_config_was_saved_matches_only_at_its_default():
+    import json
+
+    from appl.config import flatten
+    from appl.experiments.cycle import CycleConfig, quick_config
+
+    cfg = quick_config(0)
+    saved = json.loads(json.dumps(flatten(cfg), default=str))
+    old = {k: v for k, v in saved.items() if not k.endswith("jackal.base")}  # written before the option existed
+    assert len(old) < len(saved)
+    assert differences(old, cfg, defaults=CycleConfig()) == []
+    assert differences(old, cfg) != []  # without the defaults the new key counts as a change
+    changed = quick_config(0)
+    changed.applr2.env.episode.jackal.base = "skid-steer"
+    assert any(k.endswith("jackal.base") for k in differences(old, changed, defaults=CycleConfig()))

@@ -34,11 +34,15 @@ def flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[str]:
-    """The flat keys whose values differ between two configs (dataclasses or their JSON dicts)."""
+def differences(a: Any, b: Any, ignore: tuple[str, ...] = (), defaults: Any = None) -> list[str]:
+    """The flat keys whose values differ between two configs (dataclasses or their JSON dicts).
+
+    `a` is the saved one. With `defaults` (a config of the same shape), a key `a` lacks (a field added after it
+    was written) counts as equal when `b` holds that field's default: new options default to the old behaviour."""
     fa, fb = (json.loads(json.dumps(flatten(x), default=str)) for x in (a, b))
+    fd = json.loads(json.dumps(flatten(defaults), default=str)) if defaults is not None else {}
     return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k) and not any(
-        k == i or k.startswith(i + ".") for i in ignore))
+        k == i or k.startswith(i + ".") for i in ignore) and not (k not in fa and k in fd and fb.get(k) == fd[k]))
 
 
 def _parse(text: str, kind: Any, key: str) -> Any:

@@ -170,7 +170,7 @@ def open_cycle(out: Path, cfg: CycleConfig) -> None:
             saved = json.loads(path.read_text())["cycle"]
         except (json.JSONDecodeError, KeyError):
             raise CycleError(f"{path} is not a cycle configuration; give another --out") from None
-        diff = differences(saved, new)
+        diff = differences(saved, new, defaults=CycleConfig())
         if diff:
             raise CycleError(f"{out} holds a cycle of another configuration ({', '.join(diff[:6])}"
                              f"{' ...' if len(diff) > 6 else ''}); give another --out or the same settings")
@@ -709,7 +709,8 @@ def run_cycle_experiment(out: str | Path, cfg: CycleExperimentConfig | None = No
     report = write_cycle_report(out, cfg, record, table, barn, times)
     for k, row in table.items():
         log(f"env {k}: " + ", ".join(f"{m} {c['mean']:.1f}±{c['std']:.1f}" for m, c in row["cells"].items())
-            + f"; best two {' vs '.join(row['best'])}, p {row['p']}")
+            + f"; best two {' vs '.join(row['best'])}, p "
+            + (f"{row['p']:.2g}" if isinstance(row['p'], float) else str(row['p'])))
     if "all" in barn:
         log(f"BARN {barn['worlds_spec']}: APPLR1 {_fmt(barn['all']['APPLR1'], 2)} s, APPLR2 "
             f"{_fmt(barn['all']['APPLR2'], 2)} s")

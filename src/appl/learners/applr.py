@@ -116,7 +116,7 @@ def train_applr(cfg: APPLRConfig, out: str | Path, resume: bool = True, barn_roo
     cfg_path = out / "config.json"
     if resume and ckpt.exists() and cfg_path.exists():
         saved = json.loads(cfg_path.read_text())["applr"]
-        diff = differences(saved, cfg, ignore=("total_steps", "checkpoint_every"))
+        diff = differences(saved, cfg, ignore=("total_steps", "checkpoint_every"), defaults=type(cfg)())
         if diff:
             raise ConfigError(f"{out} holds a run with other settings ({', '.join(diff)}); use another --out or "
                               "--no-resume")

@@ -133,7 +133,8 @@ def train_applr2(base_path: str | Path, explorers: Sequence[tuple[str, str | Pat
     if cfg_path.exists():
         saved = json.loads(cfg_path.read_text())
         diff = differences({k: saved.get(k) for k in ident}, json.loads(json.dumps(ident, default=str)),
-                           ignore=("applr2.total_steps", "applr2.checkpoint_every"))
+                           ignore=("applr2.total_steps", "applr2.checkpoint_every"),
+                           defaults={"applr2": asdict(APPLR2Config())})
         if diff:
             raise ConfigError(f"{out} holds an APPLR2 run with other settings ({', '.join(diff)}); use another folder")
     write_json_atomic(cfg_path, {**ident, **run_record(asdict(cfg), {"seed": cfg.seed})})
