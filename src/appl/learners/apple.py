@@ -327,8 +327,8 @@ def learn(data: Sequence[Segment], config: APPLEConfig | None = None, *, log: Ca
                            cfg.seed)
     meta = {**info, "config": to_jsonable(dataclasses.asdict(cfg)), LINEAGE_KEY: lineage}
     if cfg.continuous:
-        return FeedbackPolicy("continuous", space, actor, critic=net, log_alpha=float(log_alpha), hidden=cfg.hidden,
-                              meta=meta)
+        return FeedbackPolicy("continuous", space, actor, critic=net, log_alpha=float(log_alpha.detach()),
+                              hidden=cfg.hidden, meta=meta)
     return FeedbackPolicy("discrete", space, net, lib, set_names=names, hidden=cfg.hidden, meta=meta)
 
 
