@@ -15,16 +15,14 @@ finish; rerunning the same command resumes.
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from fidelity import episode_config_for  # noqa: E402
+from fidelity import episode_config_for, parse_indices, run_rows  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_POLICIES = ["default", "fast:max_vel_x=2", f"applr=neural:{ROOT / 'src' / 'appl' / 'data' / 'applr.pt'}"]
@@ -45,14 +43,14 @@ def _init(protocol_name: str, policies: list[str], barn: str | None) -> None:
     _W["barn"] = barn
 
 
-def _trial(task: tuple[str, str, int]) -> dict[str, Any]:
+def _trial(task: tuple[str, str, str, int]) -> dict[str, Any]:
     from appl.episode.runner import run_episode
     from appl.eval.protocols import apply_start_goal, trial_time
     from appl.eval.runner import trial_seed
     from appl.policies.registry import build_policy
     from appl.world.barn import load_barn_world
 
-    arg, base, index = task
+    _, arg, base, index = task
     proto = _W["protocol"]
     spec = _W["specs"][arg]
     policy = _W["built"].get(arg)
@@ -68,16 +66,10 @@ def _trial(task: tuple[str, str, int]) -> dict[str, Any]:
     return row
 
 
-def _parse_worlds(text: str) -> list[int]:
-    rng, _, step = text.partition("/")
-    a, _, b = rng.partition("-")
-    try:
-        lo, hi, st = int(a), int(b or a), int(step or 1)
-    except ValueError:
-        raise SystemExit(f"base_model.py: error: --worlds {text!r}: expected A-B[/STEP], e.g. 0-299/6") from None
-    if not (0 <= lo <= hi <= 299 and st >= 1):
-        raise SystemExit(f"base_model.py: error: --worlds {text!r}: BARN indices are 0-299 and STEP >= 1")
-    return list(range(lo, hi + 1, st))
+def _key(r) -> tuple[str, str, int]:
+    if isinstance(r, tuple):  # a task: (policy name, policy spec, base, index)
+        return (r[0], r[2], r[3])
+    return (r["policy"], r["base"], int(r["index"]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,7 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.workers < 1:
         ap.error("--workers must be >= 1")
-    indices = _parse_worlds(args.worlds)
+    try:
+        indices = parse_indices(args.worlds)
+    except ValueError as exc:
+        raise SystemExit(f"base_model.py: error: {exc}") from None
     policies = args.policy or DEFAULT_POLICIES
 
     from scipy import stats
@@ -108,34 +103,9 @@ def main(argv: list[str] | None = None) -> int:
         barn = str(find_barn_root(args.barn))
     except (ValueError, WorldError) as exc:
         raise SystemExit(f"base_model.py: error: {exc}") from None
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rows_path = out / "rows.csv"
-    done: dict[tuple[str, str, int], dict] = {}
-    if rows_path.exists():
-        with open(rows_path) as fh:
-            for r in csv.DictReader(fh):
-                done[(r["policy"], r["base"], int(r["index"]))] = r
-    tasks = [(p, b, i) for i in indices for p in policies for b in BASES
-             if (parse_policy_arg(p).name, b, i) not in done]
-    new_file = not rows_path.exists()
-    t0 = time.perf_counter()
-    with open(rows_path, "a", newline="") as fh:
-        w = csv.DictWriter(fh, FIELDS)
-        if new_file:
-            w.writeheader()
-        if tasks:
-            import multiprocessing as mp
-
-            with mp.get_context("spawn").Pool(args.workers, initializer=_init,
-                                              initargs=(args.protocol, policies, barn)) as pool:
-                for k, row in enumerate(pool.imap_unordered(_trial, tasks, chunksize=1), 1):
-                    w.writerow(row)
-                    fh.flush()
-                    done[(row["policy"], row["base"], row["index"])] = row
-                    if k % 25 == 0 or k == len(tasks):
-                        print(f"  {k}/{len(tasks)} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr,
-                              flush=True)
+    tasks = [(n, p, b, i) for i in indices for n, p in zip(names, policies) for b in BASES]
+    done = run_rows(Path(args.out) / "rows.csv", FIELDS, _key, tasks, _trial, _init, (args.protocol, policies, barn),
+                    args.workers, "base model")
     print(f"{args.protocol} on {len(indices)} BARN worlds ({args.worlds}), one trial per world and base")
     print(f"{'policy':<10} {'base':<11} {'success':>8} {'mean time':>10} {'both ok':>8} {'rotating':>9}")
     for name in names:

@@ -127,32 +127,58 @@ def _trial(index: int) -> dict[str, Any]:
     return row
 
 
-def run(protocol_name: str, indices: list[int], changes: dict, out: Path, workers: int, barn: str | None) -> list[dict]:
+def parse_indices(text: str) -> list[int]:
+    """BARN indices from A-B[/STEP] (e.g. 0-49, 0-299/3); ValueError with the fix when malformed."""
+    rng, _, step = text.partition("/")
+    a, _, b = rng.partition("-")
+    try:
+        lo, hi, st = int(a), int(b or a), int(step or 1)
+    except ValueError:
+        raise ValueError(f"--worlds {text!r}: expected A-B or A-B/STEP, e.g. 0-299/6") from None
+    if not (0 <= lo <= hi <= 299 and st >= 1):
+        raise ValueError(f"--worlds {text!r}: BARN indices are 0-299 (A <= B) and STEP >= 1")
+    return list(range(lo, hi + 1, st))
+
+
+def run_rows(out: Path, fields, key, tasks: list, trial, init, initargs: tuple, workers: int,
+             label: str) -> dict:
+    """Run `trial` on each task not yet in the CSV `out` (rows keyed by `key(row)` = `key(task)`), in a spawn
+    pool of `workers` with `init(*initargs)`; each row is appended and flushed as it finishes, so rerunning
+    resumes. Returns every row of the file, new and old, by key."""
     import multiprocessing as mp
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    done: dict[int, dict] = {}
+    done: dict = {}
     if out.exists():
         with open(out) as fh:
             for r in csv.DictReader(fh):
-                done[int(r["index"])] = r
-    todo = [i for i in indices if i not in done]
+                done[key(r)] = r
+    todo = [t for t in tasks if key(t) not in done]
     new_file = not out.exists()
     with open(out, "a", newline="") as fh:
-        w = csv.DictWriter(fh, FIELDS)
+        w = csv.DictWriter(fh, fields)
         if new_file:
             w.writeheader()
         t0 = time.perf_counter()
         if todo:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init, initargs=(protocol_name, changes, barn)) as pool:
-                for k, row in enumerate(pool.imap_unordered(_trial, todo, chunksize=1), 1):
+            with mp.get_context("spawn").Pool(workers, initializer=init, initargs=initargs) as pool:
+                for k, row in enumerate(pool.imap_unordered(trial, todo, chunksize=1), 1):
                     w.writerow(row)
                     fh.flush()
-                    done[row["index"]] = row
+                    done[key(row)] = row
                     if k % 25 == 0 or k == len(todo):
-                        print(f"  {protocol_name}: {k}/{len(todo)} trials, {time.perf_counter() - t0:.0f} s",
+                        print(f"  {label}: {k}/{len(todo)} trials, {time.perf_counter() - t0:.0f} s",
                               file=sys.stderr, flush=True)
+    return done
+
+
+def _index(r) -> int:
+    return int(r if isinstance(r, int) else r["index"])
+
+
+def run(protocol_name: str, indices: list[int], changes: dict, out: Path, workers: int, barn: str | None) -> list[dict]:
+    done = run_rows(out, FIELDS, _index, indices, _trial, _init, (protocol_name, changes, barn), workers,
+                    protocol_name)
     return [done[i] for i in indices]
 
 
@@ -243,12 +269,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fidelity.py: error: {exc}", file=sys.stderr)
         return 2
     if args.worlds:
-        rng, _, step = args.worlds.partition("/")
-        a, _, b = rng.partition("-")
         try:
-            indices = list(range(int(a), int(b or a) + 1, int(step or 1)))
-        except ValueError:
-            print(f"fidelity.py: error: --worlds {args.worlds!r}: expected A-B or A-B/STEP", file=sys.stderr)
+            indices = parse_indices(args.worlds)
+        except ValueError as exc:
+            print(f"fidelity.py: error: {exc}", file=sys.stderr)
             return 2
     else:
         indices = list(range(0, 300, 10)) if args.quick else list(range(300))
