@@ -607,6 +607,10 @@ def _fmt(x, nd=1) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
 
 
+def _fmt_p(p) -> str:
+    return "-" if p is None else f"{p:.2g}"
+
+
 def write_cycle_report(out: Path, cfg: CycleExperimentConfig, record: dict, table: dict, barn: dict,
                        times: dict) -> Path:
     from appl.policies.history import render_tree
@@ -646,7 +650,7 @@ def write_cycle_report(out: Path, cfg: CycleExperimentConfig, record: dict, tabl
               "|---|---|---|---|---|---|"]
     for k, row in table.items():
         sp = SEED_P.get(k)
-        p = "-" if row["p"] is None else f"{row['p']:.2g}"
+        p = _fmt_p(row["p"])
         taught = "-" if not row["taught_here"] else f"{row['taught_here']}: {'yes' if row['taught_is_best'] else 'no'}"
         lines.append(f"| {k} | {' vs '.join(row['best'])} | {p}"
                      f" | {taught} | "
@@ -709,8 +713,7 @@ def run_cycle_experiment(out: str | Path, cfg: CycleExperimentConfig | None = No
     report = write_cycle_report(out, cfg, record, table, barn, times)
     for k, row in table.items():
         log(f"env {k}: " + ", ".join(f"{m} {c['mean']:.1f}±{c['std']:.1f}" for m, c in row["cells"].items())
-            + f"; best two {' vs '.join(row['best'])}, p "
-            + (f"{row['p']:.2g}" if isinstance(row['p'], float) else str(row['p'])))
+            + f"; best two {' vs '.join(row['best'])}, p {_fmt_p(row['p'])}")
     if "all" in barn:
         log(f"BARN {barn['worlds_spec']}: APPLR1 {_fmt(barn['all']['APPLR1'], 2)} s, APPLR2 "
             f"{_fmt(barn['all']['APPLR2'], 2)} s")

@@ -174,13 +174,13 @@ def skid_steer_step(vx: float, vy: float, w: float, u_left: float, u_right: floa
     h = dt / n_sub
     normal = mu_g * mass / 4.0  # mu N per wheel: the weight shared equally
     for _ in range(n_sub):
-        # M (v_new - v) = h (sum_i J_i^T f_i + coriolis), f_i = -c_i (J_i v_new - (u_i, 0))
-        a00 = mass
-        a11 = mass
-        a22 = inertia
-        a01 = 0.0
-        a02 = 0.0
-        a12 = 0.0
+        # M (v_new - v) = h (sum_i J_i^T f_i + coriolis), f_i = -c_i (J_i v_new - (u_i, 0)), J_i = [[1, 0, -py],
+        # [0, 1, px]]; A = M + h sum c_i J_i^T J_i is [[a, 0, ax], [0, a, ay], [ax, ay, aw]] (equal translational
+        # terms, no x-y coupling)
+        a = mass
+        aw = inertia
+        ax = 0.0
+        ay = 0.0
         b0 = mass * vx + h * mass * w * vy
         b1 = mass * vy - h * mass * w * vx
         b2 = inertia * w
@@ -190,20 +190,15 @@ def skid_steer_step(vx: float, vy: float, w: float, u_left: float, u_right: floa
             u = u_left if k % 2 == 0 else u_right
             sx = vx - w * py - u
             sy = vy + w * px
-            c = normal / math.sqrt(sx * sx + sy * sy + eps * eps)
-            hc = h * c
-            # J = [[1, 0, -py], [0, 1, px]]; A += h c J^T J; b += h c J^T (u, 0)
-            a00 += hc
-            a11 += hc
-            a22 += hc * (py * py + px * px)
-            a02 += -hc * py
-            a12 += hc * px
-            b0 += hc * u
-            b2 += -hc * py * u
-        # the symmetric 3x3 system by Cramer's rule
-        det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02))
-        vx_n = (b0 * (a11 * a22 - a12 * a12) - a01 * (b1 * a22 - a12 * b2) + a02 * (b1 * a12 - a11 * b2)) / det
-        vy_n = (a00 * (b1 * a22 - a12 * b2) - b0 * (a01 * a22 - a12 * a02) + a02 * (a01 * b2 - b1 * a02)) / det
-        w_n = (a00 * (a11 * b2 - b1 * a12) - a01 * (a01 * b2 - b1 * a02) + b0 * (a01 * a12 - a11 * a02)) / det
-        vx, vy, w = vx_n, vy_n, w_n
+            hc = h * normal / math.sqrt(sx * sx + sy * sy + eps * eps)
+            a += hc
+            aw += hc * (py * py + px * px)
+            ax -= hc * py
+            ay += hc * px
+            b0 += hc * u  # b += h c J^T (u, 0)
+            b2 -= hc * py * u
+        # eliminate vx and vy: (aw - (ax^2 + ay^2) / a) w = b2 - (ax b0 + ay b1) / a
+        w = (a * b2 - ax * b0 - ay * b1) / (a * aw - ax * ax - ay * ay)
+        vx = (b0 - ax * w) / a
+        vy = (b1 - ay * w) / a
     return vx, vy, w
