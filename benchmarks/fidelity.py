@@ -5,7 +5,8 @@
     python benchmarks/fidelity.py --label before --set planner.meter_scoring_effective=True
     python benchmarks/fidelity.py --compare before after   # the two saved runs side by side (no simulation)
 
-One trial per world (seed from the protocol's rule, as `appl evaluate`). Per protocol it prints the success rate,
+One trial per world by default (`--trials N`: N, trial k in PROTOCOL.tK.csv; seeds from the protocol's rule, as
+`appl evaluate`). Per protocol it prints the success rate,
 the failure kinds, the mean time (failures counted at the cap, as the issue's Gazebo figure) and the mean time of
 successes, both per block of 50 worlds (BARN's difficulty rises with the index), the seconds spent rotating in
 place per trial, and the share of failures that are mostly rotation (an in-place rotation commanded for more than
@@ -98,13 +99,14 @@ def failure_kind(outcome: str, sim_end: float, rotating: float, contact: float, 
 _W: dict[str, Any] = {}
 
 
-def _init(protocol_name: str, changes: dict, barn: str | None) -> None:
+def _init(protocol_name: str, changes: dict, barn: str | None, trial: int = 0) -> None:
     from appl.eval.protocols import apply_start_goal, get_protocol
 
     _W["protocol"] = get_protocol(protocol_name)
     _W["cfg"] = episode_config_for(protocol_name, changes)
     _W["barn"] = barn
     _W["apply"] = apply_start_goal
+    _W["trial"] = trial
 
 
 def _trial(index: int) -> dict[str, Any]:
@@ -115,7 +117,7 @@ def _trial(index: int) -> dict[str, Any]:
 
     proto = _W["protocol"]
     world = _W["apply"]([load_barn_world(index, _W["barn"])], proto)[0]
-    seed = trial_seed(proto.seed, world.name, 0)
+    seed = trial_seed(proto.seed, world.name, _W["trial"])
     res = run_episode(world, None, seed, _W["cfg"])
     st = res.stats
     row = {"world": world.name, "index": index, "seed": seed, "outcome": res.outcome,
@@ -176,9 +178,10 @@ def _index(r) -> int:
     return int(r if isinstance(r, int) else r["index"])
 
 
-def run(protocol_name: str, indices: list[int], changes: dict, out: Path, workers: int, barn: str | None) -> list[dict]:
-    done = run_rows(out, FIELDS, _index, indices, _trial, _init, (protocol_name, changes, barn), workers,
-                    protocol_name)
+def run(protocol_name: str, indices: list[int], changes: dict, out: Path, workers: int, barn: str | None,
+        trial: int = 0) -> list[dict]:
+    done = run_rows(out, FIELDS, _index, indices, _trial, _init, (protocol_name, changes, barn, trial), workers,
+                    protocol_name if trial == 0 else f"{protocol_name} trial {trial}")
     return [done[i] for i in indices]
 
 
@@ -217,7 +220,7 @@ def print_side_by_side(results: dict[str, dict[str, dict]]) -> None:
         print(f"\n{proto}  (Gazebo: {', '.join(f'{k} {v}' for k, v in GAZEBO[proto].items())})")
         head = f"  {'':<30}" + "".join(f"{lab:>22}" for lab in labels)
         print(head)
-        keys = [("n", "worlds"), ("success", "success"), ("mean_time", "mean time (fail = cap) s"),
+        keys = [("n", "trials"), ("success", "success"), ("mean_time", "mean time (fail = cap) s"),
                 ("mean_success_time", "mean success time s"), ("rotating_per_trial", "rotating in place s/trial"),
                 ("rotation_share_of_failures", "failures mostly rotation")]
         for k, name in keys:
@@ -244,8 +247,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="runs/fidelity", help="results folder (default runs/fidelity)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (default 2)")
     ap.add_argument("--barn", metavar="DIR", help="BARN folder (default: $APPL_BARN_DIR or ../shared/barn)")
+    ap.add_argument("--trials", type=int, default=1, help="trials per world, each with its own seed (default 1)")
     ap.add_argument("--compare", nargs="+", metavar="LABEL", help="print saved runs side by side and exit")
     args = ap.parse_args(argv)
+    if args.trials < 1:
+        ap.error(f"--trials must be at least 1 (got {args.trials})")
 
     from appl.meta import run_record, write_json_atomic
     from appl.world.barn import find_barn_root
@@ -282,7 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     out = root / args.label
     summaries = {}
     for p in protocols:
-        rows = run(p, indices, changes, out / f"{p}.csv", args.workers, barn)
+        rows = []
+        for k in range(args.trials):  # trial k of every world (its own seed) in its own file
+            rows += run(p, indices, changes, out / (f"{p}.csv" if k == 0 else f"{p}.t{k}.csv"), args.workers, barn, k)
         summaries[p] = summarize(rows, p)
     old = out / "summary.json"
     if old.exists():

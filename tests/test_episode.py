@@ -147,3 +147,57 @@ def test_plan_ahead_is_the_plan_resampled_in_the_robot_frame():
     assert np.allclose(pts[:, 0], 0.0, atol=1e-9) and np.allclose(pts[:, 1], -0.2 * np.arange(1, 11))
     assert plan_ahead(plan, np.array([4.7, 1.0, 0.0])).shape == (1, 2)  # 0.3 m of plan left
     assert plan_ahead(None, np.zeros(3)) is None
+
+
+def test_wheel_imu_odometry_is_exact_without_slip_and_blind_to_slip(open_world):
+    """odometry='wheel-imu': dead reckoning from the wheels along the IMU heading equals the truth on a base that
+    does not slip, misses the drift of a slipping base rotating in place, and the planner reads the wheel speed."""
+    from appl.episode.runner import Simulation
+    from appl.robot.jackal import JackalConfig
+
+    still = EpisodeConfig(time_limit=8.0, odometry="wheel-imu", jackal=JackalConfig(motion_noise_v=0.0,
+                                                                                       motion_noise_w=0.0))
+    sim = Simulation(open_world, 0, still)
+    while not sim.done:
+        sim.tick()
+        pose, vel = sim.odometry()
+        assert np.allclose(pose, sim.pose(), atol=1e-4)
+        assert vel == (sim.robot.wheel_v, sim.robot.state.w)
+    assert sim.path_length > 2.0  # it drove; the check above compared a moving robot
+
+    slip = EpisodeConfig(time_limit=20.0, odometry="wheel-imu")
+    sim = Simulation(open_world, 3, slip)
+    start = sim.odometry()[0]
+    for _ in range(80):  # 4 s of rotating in place: the wheels do not advance, the slipping body drifts
+        sim.tick((0.0, 1.0))
+    pose, (v, w) = sim.odometry()
+    assert np.allclose(pose[:2], start[:2], atol=1e-12) and v == 0.0
+    assert pose[2] == sim.robot.state.yaw and w == sim.robot.state.w  # heading and yaw rate from the IMU
+    drift = math.dist(pose[:2], sim.pose()[:2])
+    assert drift > 0.005 and sim.stats.odom_error >= drift - 1e-12  # the largest error so far
+
+    truth = Simulation(open_world, 3, EpisodeConfig(time_limit=20.0))
+    for _ in range(80):
+        truth.tick((0.0, 1.0))
+    assert np.array_equal(truth.odometry()[0], truth.pose()) and truth.stats.odom_error == 0.0
+
+
+def test_odometry_option_is_checked():
+    with pytest.raises(ValueError, match="'truth' or 'wheel-imu'"):
+        EpisodeConfig(odometry="ekf")
+
+
+@pytest.mark.parametrize("judged", [True, False])
+def test_the_goal_check_reads_the_odometry_when_the_protocol_says_so(open_world, judged):
+    """BARN's timing runner judges success (and its movement-start timer) on odometry/filtered, not the truth."""
+    from appl.episode.runner import Simulation
+    from appl.eval.protocols import episode_config, get_protocol
+
+    cfg = episode_config(get_protocol("barn-timing"))
+    assert cfg.judged_on_odometry and cfg.goal_radius == pytest.approx(0.387)
+    cfg = EpisodeConfig(time_limit=30.0, goal_radius=0.387, odometry="wheel-imu", judged_on_odometry=judged)
+    sim = Simulation(open_world, 0, cfg)
+    assert math.dist(sim.pose()[:2], open_world.goal) > 4.0
+    sim.odom_xy = [float(open_world.goal[0]), float(open_world.goal[1])]  # odometry that drifted onto the goal
+    sim.tick()
+    assert (sim.outcome == "success") is judged

@@ -140,7 +140,7 @@ class MetaNavEnv(gym.Env):
     def _terminal_obs(self, scan: np.ndarray) -> np.ndarray:
         """The final meta-state: the scan at the end pose (the simulation has stopped ticking)."""
         sim = self.sim
-        obs = meta_observation(sim.t_end, scan, sim.angles, sim.pose(), (0.0, 0.0), sim.world.goal, sim.nav.plan,
+        obs = meta_observation(sim.t_end, scan, sim.angles, sim.odometry()[0], (0.0, 0.0), sim.world.goal, sim.nav.plan,
                                sim.theta, self.cfg.episode.local_goal_lookahead)
         return encode_observation(obs, self.space, self.cfg.scan_cap)
 

@@ -54,10 +54,21 @@ class EpisodeConfig:
     # Model every parameter update as the dynamic_reconfigure callbacks ROS runs for it, even when no value
     # changes (TrajectoryPlannerROS::reconfigureCB; see NavigationStack.reconfigure_callbacks).
     reconfigure_on_update: bool = False
+    # What the stack and the policy read as odometry (move_base's odometry/filtered and the odom -> base_link tf).
+    # "truth": the body's true pose and velocity. "wheel-imu": the Jackal's EKF inputs (jackal_control
+    # robot_localization.yaml): heading and yaw rate from the IMU, forward speed from the wheel encoders, no
+    # sideways motion, the position dead-reckoned from those, so it drifts from the truth by the base's slip.
+    # The laser's returns are placed in that odom frame; success, contact and rewards stay on the truth.
+    odometry: str = "truth"
+    # The goal radius and the movement-start timer read the odometry instead of the true pose (BARN's timing
+    # runner); the same thing when odometry = "truth".
+    judged_on_odometry: bool = False
 
     def __post_init__(self) -> None:
         if self.contact not in ("end", "block"):
             raise ValueError(f"EpisodeConfig.contact must be 'end' or 'block', got {self.contact!r}")
+        if self.odometry not in ("truth", "wheel-imu"):
+            raise ValueError(f"EpisodeConfig.odometry must be 'truth' or 'wheel-imu', got {self.odometry!r}")
         r = self.start_timer_radius
         if r is not None and not (math.isfinite(r) and r > 0):
             raise ValueError(f"EpisodeConfig.start_timer_radius must be a positive number or None, got {r!r}")
@@ -71,6 +82,7 @@ class EpisodeStats:
     sim_end: float = 0.0  # simulated time at the end of the trial (s)
     rotating: float = 0.0  # seconds with an in-place rotation commanded (|v| < 0.01 m/s, |w| > 0.01 rad/s)
     contact: float = 0.0  # seconds the base was blocked by an obstacle (contact="block")
+    odom_error: float = 0.0  # largest distance between the odometry's position and the true one (m)
     # (t, x, y) at 10 Hz while the robot is within twice the timer radius of its start: enough to recompute
     # the movement-start timer for any radius up to that
     start_trace: list[tuple[float, float, float]] = field(default_factory=list)
@@ -156,6 +168,7 @@ class Simulation:
         self.scans: list[np.ndarray] = []
         self.stats = EpisodeStats()
         self.start_xy = (sx, sy)
+        self.odom_xy = [sx, sy]  # the dead-reckoned position of odometry="wheel-imu"
         self.max_sim_time = (cfg.max_sim_time if cfg.max_sim_time is not None else 3.0 * cfg.time_limit) \
             if cfg.start_timer_radius is not None else cfg.time_limit
 
@@ -175,6 +188,13 @@ class Simulation:
         s = self.robot.state
         return np.array([s.x, s.y, s.yaw])
 
+    def odometry(self) -> tuple[np.ndarray, tuple[float, float]]:
+        """The robot's odometry as move_base reads it (`EpisodeConfig.odometry`): pose (x, y, yaw), velocity (v, w)."""
+        s = self.robot.state
+        if self.cfg.odometry == "truth":
+            return np.array([s.x, s.y, s.yaw]), (s.v, s.w)
+        return np.array([self.odom_xy[0], self.odom_xy[1], s.yaw]), (self.robot.wheel_v, s.w)
+
     def sense(self) -> np.ndarray:
         """The laser scan of the current tick (taken once per tick)."""
         if self.scan is None:
@@ -186,8 +206,8 @@ class Simulation:
         return self.scan
 
     def observe(self) -> MetaObservation:
-        s = self.robot.state
-        return meta_observation(self.t, self.sense(), self.angles, self.pose(), (s.v, s.w), self.world.goal,
+        pose, vel = self.odometry()
+        return meta_observation(self.t, self.sense(), self.angles, pose, vel, self.world.goal,
                                 self.nav.plan, self.nav.theta, self.cfg.local_goal_lookahead)
 
     def set_params(self, theta: np.ndarray) -> np.ndarray:
@@ -210,11 +230,11 @@ class Simulation:
         scan = self.sense()
         s = robot.state
         t = self.t
-        pose = self.pose()
-        sensor_xy, hits = scan_points(cfg.laser, scan, s.x, s.y, s.yaw)
+        pose, vel = self.odometry()
+        sensor_xy, hits = scan_points(cfg.laser, scan, *pose)  # the returns in the odom frame
         nav.update_costmaps(t, pose, sensor_xy, hits)
         if command is None:
-            out = nav.control(t, pose, (s.v, s.w))
+            out = nav.control(t, pose, vel)
         else:
             nav.update_plan(t, pose)
             out = (float(command[0]), float(command[1]))
@@ -237,12 +257,14 @@ class Simulation:
         if abs(self.cmd[0]) < 0.01 and abs(self.cmd[1]) > 0.01:
             st.rotating += self.ctrl_dt
         radius = cfg.start_timer_radius
-        if radius is not None:
-            d0 = math.hypot(s.x - self.start_xy[0], s.y - self.start_xy[1])
+        if radius is not None:  # the position the timer reads
+            jx, jy = (float(pose[0]), float(pose[1])) if cfg.judged_on_odometry else (s.x, s.y)
+            d0 = math.hypot(jx - self.start_xy[0], jy - self.start_xy[1])
             if d0 <= 2.0 * radius and self.tick_index % 2 == 0:
-                st.start_trace.append((round(t, 3), round(s.x, 4), round(s.y, 4)))
+                st.start_trace.append((round(t, 3), round(jx, 4), round(jy, 4)))
         hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
         block = cfg.contact == "block"
+        dead_reckon = cfg.odometry == "wheel-imu"
         for k in range(self.steps_per_ctrl):
             px, py, pyaw = s.x, s.y, s.yaw
             robot.step()
@@ -251,23 +273,31 @@ class Simulation:
                 (s.x, s.y, s.yaw), blocked = block_motion(self.geometry, (px, py, pyaw), (s.x, s.y, s.yaw), hl, hw)
                 if blocked:
                     st.contact += cfg.jackal.dt
+            if dead_reckon:  # the wheels' forward speed along the IMU's mid-step heading
+                yaw_mid = pyaw + 0.5 * math.remainder(s.yaw - pyaw, math.tau)
+                step = robot.wheel_v * cfg.jackal.dt
+                self.odom_xy[0] += step * math.cos(yaw_mid)
+                self.odom_xy[1] += step * math.sin(yaw_mid)
             self.path_length += math.hypot(s.x - px, s.y - py)
             if not block and self.geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.05) < 0:
                 self.outcome, self.t_end = "collision", tt
                 break
-            if radius is not None and math.hypot(s.x - self.start_xy[0], s.y - self.start_xy[1]) <= radius:
+            jx, jy = (self.odom_xy[0], self.odom_xy[1]) if dead_reckon and cfg.judged_on_odometry else (s.x, s.y)
+            if radius is not None and math.hypot(jx - self.start_xy[0], jy - self.start_xy[1]) <= radius:
                 st.timer_start = tt
             clock = tt - st.timer_start
             if cfg.success_y is not None:
                 reached = s.y >= cfg.success_y
             else:
-                reached = math.hypot(s.x - world.goal[0], s.y - world.goal[1]) <= cfg.goal_radius
+                reached = math.hypot(jx - world.goal[0], jy - world.goal[1]) <= cfg.goal_radius
             if reached:
                 self.outcome, self.t_end = "success", clock
                 break
             if clock >= cfg.time_limit - 1e-9 or tt >= self.max_sim_time - 1e-9:
                 self.outcome, self.t_end = "timeout", cfg.time_limit
                 break
+        if dead_reckon:
+            st.odom_error = max(st.odom_error, math.hypot(self.odom_xy[0] - s.x, self.odom_xy[1] - s.y))
         st.sim_end = self.t + self.ctrl_dt if self.outcome is None else t + (k + 1) * cfg.jackal.dt
         self.tick_index += 1
         self.scan = None

@@ -66,6 +66,9 @@ class Protocol:
     contact: str = "end"
     start_timer_radius: float | None = None  # movement-start timer radius (m); None: the clock starts at t = 0
     reconfigure_on_update: bool = False  # model each parameter update as ROS's dynamic_reconfigure callbacks
+    # the goal radius and the movement-start timer read the robot's odometry, not its true pose (BARN's timing
+    # runner subscribes to odometry/filtered: dperille/jackal_timer scripts/traversal_timer.py)
+    judged_on_odometry: bool = False
 
     def __post_init__(self) -> None:
         if not self.name or not isinstance(self.name, str):
@@ -109,7 +112,8 @@ class Protocol:
         return cls(**data)
 
 
-_LATER_FIELDS: dict[str, Any] = {"contact": "end", "start_timer_radius": None, "reconfigure_on_update": False}
+_LATER_FIELDS: dict[str, Any] = {"contact": "end", "start_timer_radius": None, "reconfigure_on_update": False,
+                                 "judged_on_odometry": False}
 
 PROTOCOLS: dict[str, Protocol] = {
     p.name: p
@@ -130,11 +134,11 @@ PROTOCOLS: dict[str, Protocol] = {
                         "(stuck, collision) counts 200 s"),
         Protocol(
             "barn-timing", "barn:all", "barn-timing", time_limit=50.0, goal_radius=0.387, failure_penalty=0.0,
-            trials=1, contact="block", start_timer_radius=0.316,
+            trials=1, contact="block", start_timer_radius=0.316, judged_on_odometry=True,
             description="BARN's timing runner: start/goal from the A* path (runner cell conversion, start y - 1 m, "
                         "x clamped to [-3.9, -0.5]; goal y + 0.3 m), success within 0.387 m of the goal, the timer "
                         "restarts whenever the robot is within 0.316 m of its start, 50 s cap (a failure counts "
-                        "50 s), no collision check (contact blocks)"),
+                        "50 s), no collision check (contact blocks), both judged on the odometry"),
         Protocol(
             "ros-jackal", "barn:all", "ros-jackal", time_limit=113.0, goal_radius=1.0, success_y=11.0,
             failure_penalty=0.0, trials=1, policy_period=1.13, contact="block", reconfigure_on_update=True,
@@ -167,7 +171,8 @@ def episode_config(protocol: Protocol) -> EpisodeConfig:
                          policy_period=float(protocol.policy_period), contact=protocol.contact,
                          start_timer_radius=None if protocol.start_timer_radius is None
                          else float(protocol.start_timer_radius),
-                         reconfigure_on_update=bool(protocol.reconfigure_on_update))
+                         reconfigure_on_update=bool(protocol.reconfigure_on_update),
+                         judged_on_odometry=bool(protocol.judged_on_odometry))
 
 
 def worlds_for(protocol: Protocol, spec: str | None = None) -> str:

@@ -18,8 +18,8 @@ def record_tick(sim: Simulation, rec: SegmentRecorder, goal, driver: Driver | No
     """One controller tick driven by `driver(t, pose, vel)` (None: move_base drives), recorded with the scan,
     odometry, the command that went out and the global plan in force. Returns (scan, pose, vel) of the tick."""
     scan = sim.sense().copy()
-    pose = sim.pose()
-    vel = np.array([sim.robot.state.v, sim.robot.state.w])
+    pose, vel = sim.odometry()
+    vel = np.array(vel)
     t = sim.t
     sim.tick(None if driver is None else driver(t, pose, vel))
     rec.add(t, scan, pose, vel, sim.cmd, goal, sim.nav.plan)

@@ -190,13 +190,13 @@ class RosSim:
     # ---------------------------------------------------------------------------------- publishing
     def _publish(self) -> None:
         rospy, sim, lc = self.rospy, self.sim, self.cfg.laser
-        s = sim.robot.state
+        (ox, oy, oyaw), (ov, ow) = sim.odometry()
         now = rospy.Time.now()
         odom = self.msgs["Odometry"]()
         odom.header.stamp, odom.header.frame_id, odom.child_frame_id = now, "odom", "base_link"
-        odom.pose.pose.position.x, odom.pose.pose.position.y = s.x, s.y
-        odom.pose.pose.orientation = _quat(s.yaw)
-        odom.twist.twist.linear.x, odom.twist.twist.angular.z = s.v, s.w
+        odom.pose.pose.position.x, odom.pose.pose.position.y = ox, oy
+        odom.pose.pose.orientation = _quat(oyaw)
+        odom.twist.twist.linear.x, odom.twist.twist.angular.z = ov, ow
         self.pub_odom.publish(odom)
         plan = sim.nav.plan
         if plan is not None and id(plan) != self.last_plan_id:

@@ -200,8 +200,8 @@ class Session:
             if np.any(theta != self.thetas[-1][1:]):
                 self.thetas.append([sim.t, *map(float, theta)])
         scan = sim.sense().copy()
-        pose = sim.pose()
-        vel = np.array([sim.robot.state.v, sim.robot.state.w])
+        pose, vel = sim.odometry()
+        vel = np.array(vel)
         t = sim.t
         cmd = None if self.mode == "auto" else self._person_command()
         self.applied_seq = self.drive[3] if cmd is not None else 0
