@@ -6,8 +6,8 @@
 The two configurations run alternately (default, option, default, ...) on the benchmark worlds of `appl bench`
 (BARN 0, 50, ..., 250, or generated worlds without BARN), Jackal defaults, each episode capped at `--seconds` of
 simulated time after a short warm-up run. Prints the median real-time factor of each and their ratio: on a noisy
-machine only the ratio means something. `--set SECTION.FIELD=VALUE` as in benchmarks/fidelity.py, for the
-planner, nav and jackal sections.
+machine only the ratio means something. `--set SECTION.FIELD=VALUE` as in benchmarks/fidelity.py (planner, nav,
+jackal and episode sections).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
 
     base = EpisodeConfig(time_limit=args.seconds)
     option = episode_config_for("barn-challenge", changes)
-    option = dataclasses.replace(base, nav=option.nav, jackal=option.jackal)
+    option = dataclasses.replace(base, nav=option.nav, jackal=option.jackal, **changes.get("episode", {}))
     worlds = bench_worlds(False, args.barn)
     rtf: dict[str, list[float]] = {"default": [], "option": []}
     for _ in range(args.reps):
