@@ -192,7 +192,7 @@ class Simulation:
         """The robot's odometry as move_base reads it (`EpisodeConfig.odometry`): pose (x, y, yaw), velocity (v, w)."""
         s = self.robot.state
         if self.cfg.odometry == "truth":
-            return np.array([s.x, s.y, s.yaw]), (s.v, s.w)
+            return self.pose(), (s.v, s.w)
         return np.array([self.odom_xy[0], self.odom_xy[1], s.yaw]), (self.robot.wheel_v, s.w)
 
     def sense(self) -> np.ndarray:
@@ -265,6 +265,7 @@ class Simulation:
         hl, hw = cfg.jackal.length / 2, cfg.jackal.width / 2
         block = cfg.contact == "block"
         dead_reckon = cfg.odometry == "wheel-imu"
+        judge_odom = dead_reckon and cfg.judged_on_odometry  # the goal and the timer read the dead-reckoned position
         for k in range(self.steps_per_ctrl):
             px, py, pyaw = s.x, s.y, s.yaw
             robot.step()
@@ -282,7 +283,7 @@ class Simulation:
             if not block and self.geometry.clearance(s.x, s.y, s.yaw, hl, hw, 0.05) < 0:
                 self.outcome, self.t_end = "collision", tt
                 break
-            jx, jy = (self.odom_xy[0], self.odom_xy[1]) if dead_reckon and cfg.judged_on_odometry else (s.x, s.y)
+            jx, jy = (self.odom_xy[0], self.odom_xy[1]) if judge_odom else (s.x, s.y)
             if radius is not None and math.hypot(jx - self.start_xy[0], jy - self.start_xy[1]) <= radius:
                 st.timer_start = tt
             clock = tt - st.timer_start

@@ -94,10 +94,9 @@ class Jackal:
         self._cmd_time = -1e9
         self._queue: deque[tuple[float, float, float]] = deque()
         self.vy = 0.0  # lateral body velocity (m/s): the skid-steer base's sideways slip, 0 for the kinematic one
-        # what the wheel encoders measure (the diff_drive_controller's odometry): the wheels' forward speed and
-        # their yaw rate (multiplier-corrected); they differ from the body's motion by the slip
+        # the wheels' forward speed as the encoders measure it (the diff_drive_controller's odometry); it differs
+        # from the body's speed by the slip
         self.wheel_v = state.v
-        self.wheel_w = state.w
 
     def command(self, v: float, w: float) -> None:
         if not (math.isfinite(v) and math.isfinite(w)):
@@ -139,7 +138,7 @@ class Jackal:
             # the disturbance acts on the wheel speeds the controller sets; friction decides the body's motion
             half = 0.5 * cfg.wheel_separation_multiplier * cfg.track
             vc, wc = self._v + moving * self._nv, self._w + moving * self._nw
-            self.wheel_v, self.wheel_w = vc, wc
+            self.wheel_v = vc
             s.v, self.vy, s.w = skid_steer_step(s.v, self.vy, s.w, vc - half * wc, vc + half * wc, dt, cfg.mass,
                                                 cfg.inertia_z, 0.5 * cfg.wheelbase, 0.5 * cfg.track,
                                                 cfg.friction * 9.81, cfg.slip_smoothing)
@@ -152,7 +151,7 @@ class Jackal:
             self.t += dt
             return
         # the disturbance is slip of the body against its wheels: the wheels turn at the tracked speeds
-        self.wheel_v, self.wheel_w = self._v, self._w
+        self.wheel_v = self._v
         s.v = min(max(self._v + moving * self._nv, -cfg.max_v), cfg.max_v)
         s.w = min(max(self._w + moving * self._nw, -cfg.max_w), cfg.max_w)
         # exact unicycle integration over the step (arc)
